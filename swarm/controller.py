@@ -1,0 +1,123 @@
+"""One UAV's controller: MPC + neural-network QP solver + disturbance observer.
+
+The paper's Table 1 per sample k, with SPEC's corrections:
+  1. e(k) from the measured pose and the reference (eq 2);
+  2. d_hat(k) from the observer (eq 27);
+  3. QP of eq 15-18 for x_tilde = [e(k); u(k-1)], solved by the network (eq 20-23);
+  4. u(k) = u(k-1) + du*(k) (eq 19), u_c = u + K_d d_hat (eq 6, 25);
+  5. (v, omega) = (v_r cos(theta_e) - u_c1, omega_r - u_c2), saturated to the vehicle's
+     envelope; the observer is advanced with the input actually applied (eq 28).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.config import Scenario
+from swarm.errors import tracking_error
+from swarm.mpc import MpcProblem, MpcWeights, shift_row_multipliers
+from swarm.observer import DisturbanceObserver, compensation
+from swarm.qp import QPResult, QPStatus
+
+
+def mpc_weights(sc: Scenario) -> MpcWeights:
+    """The MPC weights and bounds of a scenario as float arrays."""
+    m = sc.mpc
+    a = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+    return MpcWeights(
+        n_p=m.horizon_predict, n_c=m.horizon_control, dt_s=sc.scenario.dt_s,
+        q_w=a(m.q_weights), r_w=a(m.r_weights), rho=a(m.rho), u_min=a(m.u_min),
+        u_max=a(m.u_max), du_min=a(m.du_min), du_max=a(m.du_max), v1max=a(m.v1max),
+        v2max=a(m.v2max), eps_max=float(m.slack_max),
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """What one controller step produced (telemetry).
+
+    v_mps, omega_radps: the command; e (3,) [m, m, rad]; ref (5,); u, u_c, d_hat (2,) in
+    error-model input units [m/s, rad/s] (d_hat estimates minus the physical disturbance).
+    """
+
+    v_mps: float
+    omega_radps: float
+    e: np.ndarray
+    ref: np.ndarray
+    u: np.ndarray
+    u_c: np.ndarray
+    d_hat: np.ndarray
+    qp: QPResult
+    step_time_s: float
+
+
+class Controller:
+    """Holds u(k-1), the observer and a solver; :meth:`step` once per sample."""
+
+    def __init__(self, sc: Scenario, solver: str | None = None) -> None:
+        from swarm.solvers import make_solver
+
+        self.sc = sc
+        self.weights = mpc_weights(sc)
+        self.problem = MpcProblem(self.weights)
+        self.solver_kind = solver or sc.solver.kind
+        self.solver = make_solver(
+            self.solver_kind, self.problem.n, self.problem.m,
+            tol=sc.solver.tol, max_iter=sc.solver.max_iter,
+        )  # fmt: skip
+        self._setup_done = False
+        self.observer = (
+            DisturbanceObserver(sc.observer.gain, sc.scenario.dt_s, sc.observer.d_hat_max)
+            if sc.observer.enabled
+            else None
+        )
+        self.u_prev = np.zeros(2)
+        self._y_prev: np.ndarray | None = None
+        vs = sc.vehicle
+        self._limits = (vs.v_min_mps, vs.v_max_mps, vs.omega_max_radps)
+
+    def step(self, pose: np.ndarray, ref: np.ndarray) -> ControlStep:
+        """One sample. pose : (3,) [m, m, rad] measured; ref : (5,) [m, m, rad, m/s, rad/s]."""
+        t0 = time.perf_counter_ns()
+        ref = np.asarray(ref, dtype=float)
+        e = tracking_error(ref, np.asarray(pose, dtype=float))
+        v_r, w_r = float(ref[3]), float(ref[4])
+        d_hat = self.observer.estimate(e) if self.observer is not None else np.zeros(2)
+
+        prob = self.problem
+        prob.update(v_r, w_r, e, self.u_prev)
+        if not self._setup_done:
+            self.solver.setup(prob.P, prob.q, prob.G, prob.h, prob.lb, prob.ub)
+            self._setup_done = True
+            y0 = None
+        else:
+            self.solver.update(P=prob.P, q=prob.q, h=prob.h)
+            y0 = None if self._y_prev is None else shift_row_multipliers(self._y_prev, prob.wts.n_c)
+        qp = self.solver.solve(y0=y0)
+        if qp.status == QPStatus.SOLVED:
+            self._y_prev = qp.y
+            du = qp.x[:2]
+        else:
+            # Never fly an uncertified answer: hold u(k-1) (du = 0), which is feasible for the
+            # hard rows of the next QP, and keep the old warm start.
+            du = np.zeros(2)
+        u = self.u_prev + du  # eq 19
+        u_c = u + compensation(d_hat) if self.observer is not None else u.copy()  # eq 6
+
+        v = v_r * math.cos(e[2]) - u_c[0]
+        w = w_r - u_c[1]
+        v_min, v_max, w_max = self._limits
+        v_sat = min(max(v, v_min), v_max)
+        w_sat = min(max(w, -w_max), w_max)
+        if v_sat != v or w_sat != w:  # the observer must see the input actually applied
+            u_c = np.array([v_r * math.cos(e[2]) - v_sat, w_r - w_sat])
+        if self.observer is not None:
+            self.observer.advance(d_hat, e, u_c, v_r, w_r)
+        self.u_prev = u
+        return ControlStep(
+            v_sat, w_sat, e, ref, u, u_c, d_hat, qp, (time.perf_counter_ns() - t0) * 1e-9
+        )
