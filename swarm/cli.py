@@ -1,0 +1,251 @@
+"""The ``swarm`` command line: sim, up, plant, agent, router, record, replay, report, recover.
+
+Errors in user input (scenario files, ``--set`` values, arguments) print one line
+``swarm: error: ...`` and exit with code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from swarm.config import ConfigError
+
+EXIT_USAGE = 2
+
+
+def _env(name: str, default: str | None = None) -> str | None:
+    value = os.environ.get(name)
+    return value if value not in (None, "") else default
+
+
+def _env_list(name: str) -> list[str]:
+    value = _env(name)
+    return [v.strip() for v in value.split(",") if v.strip()] if value else []
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def _count(lo: int, hi: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {value}")
+        return value
+
+    return parse
+
+
+def _add_scenario(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "scenario", nargs="?", default=_env("SWARM_SCENARIO", "paper"),
+        help="shipped scenario name (paper, paper-disturbed, paper-constant, figure-eight, "
+        "line-gust, waypoints) or a .toml file [env SWARM_SCENARIO, default paper]",
+    )  # fmt: skip
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="override a scenario value with a dotted TOML key, e.g. observer.enabled=false",
+    )  # fmt: skip
+
+
+def _add_faults(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--fault", dest="faults", action="append", default=[], metavar="RULE",
+        help="inject a fault, e.g. 'drop:state:p=0.3' (grammar in README 'Fault injection')",
+    )  # fmt: skip
+
+
+def _add_zenoh(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--connect", action="append", default=_env_list("SWARM_CONNECT"), metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable) [env SWARM_CONNECT]",
+    )  # fmt: skip
+    p.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT",
+        help="Zenoh endpoint to listen on (repeatable)",
+    )  # fmt: skip
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
+    p.add_argument(
+        "--run-id", default=_env("SWARM_RUN_ID", "default"),
+        help="run id scoping every key expression [env SWARM_RUN_ID, default 'default']",
+    )  # fmt: skip
+
+
+def _add_timebase(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--realtime", action="store_true", default=_env("SWARM_REALTIME", "0") == "1",
+        help="tick on the wall clock instead of lockstep [env SWARM_REALTIME=1]",
+    )  # fmt: skip
+    p.add_argument(
+        "--speed", type=_positive_float, default=float(_env("SWARM_SPEED", "1.0")),
+        help="real-time speed-up factor (with --realtime) [env SWARM_SPEED, default 1]",
+    )  # fmt: skip
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argparse parser of every subcommand (also used to check docker-compose.yml)."""
+    parser = argparse.ArgumentParser(
+        prog="swarm",
+        description="Leader-follower UAV chain under MPC solved by a dynamic neural network.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("sim", help="run a scenario in process (no network)")
+    _add_scenario(p)
+    p.add_argument("--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--out", type=Path, default=Path("recordings"), help="output directory")
+    p.add_argument("--no-record", action="store_true", help="write no trajectory or MCAP files")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_faults(p)
+
+    p = sub.add_parser("up", help="run router, plant, agents and recorder as local processes")
+    _add_scenario(p)
+    p.add_argument(
+        "--followers", type=_count(0, 500), default=None,
+        help="number of followers (default: the scenario's fleet.count - 1)",
+    )  # fmt: skip
+    _add_timebase(p)
+    p.add_argument("--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--out", type=Path, default=Path("recordings"), help="recording directory")
+    p.add_argument("--no-record", action="store_true", help="start no recorder")
+    p.add_argument("--viewer", action="store_true", help="stream live to a Rerun viewer")
+    p.add_argument(
+        "--chaos", action="append", default=[], metavar="ACTION",
+        help="process fault, e.g. 'kill:3@60' or 'kill:3@60+restart:5' or 'stop:2@40-50' or "
+        "'router@80'",
+    )  # fmt: skip
+    p.add_argument("--port", type=_count(0, 65535), default=0, help="router TCP port (0: pick a free one)")
+    p.add_argument("--timeout", type=_positive_float, default=600.0, help="give up after this many seconds")
+    _add_faults(p)
+
+    p = sub.add_parser("plant", help="the plant process: true states, disturbances, clock")
+    _add_scenario(p)
+    _add_zenoh(p)
+    _add_timebase(p)
+    p.add_argument(
+        "--min-agents", type=_count(1, 10000), default=int(_env("SWARM_MIN_AGENTS", "0") or 0) or None,
+        help="start when this many agents joined [env SWARM_MIN_AGENTS, default fleet.count]",
+    )  # fmt: skip
+    p.add_argument("--join-timeout", type=_positive_float, default=120.0, help="seconds to wait for agents")
+    p.add_argument("--deadline-ms", type=_positive_float, default=2000.0, help="lockstep command deadline")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
+    p.add_argument("--trajectory", type=Path, metavar="PATH", help="write true states to .npz")
+    _add_faults(p)
+
+    p = sub.add_parser("agent", help="one UAV's controller process")
+    p.add_argument("--role", choices=("leader", "follower"), default=_env("SWARM_ROLE", "follower"))
+    p.add_argument("--id", type=_count(0, 100000), default=0, help="requested UAV id (0: any)")
+    p.add_argument("--name", default="", help="agent name for logs")
+    p.add_argument("--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)")
+    p.add_argument("--join-timeout", type=_positive_float, default=120.0, help="seconds to find the plant")
+    _add_zenoh(p)
+    _add_faults(p)
+
+    p = sub.add_parser("router", help="a Zenoh router")
+    p.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT",
+        help="endpoint to listen on (default tcp/0.0.0.0:7447)",
+    )  # fmt: skip
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
+
+    p = sub.add_parser("record", help="record a run to MCAP (and stream to Rerun)")
+    _add_zenoh(p)
+    p.add_argument("--out", type=Path, default=Path(_env("SWARM_OUT", "recordings")), help="output directory")
+    p.add_argument("--rerun-url", default=_env("SWARM_RERUN_URL"), help="stream to this Rerun viewer")
+
+    p = sub.add_parser("replay", help="replay an MCAP recording in Rerun")
+    p.add_argument("file", type=Path)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--save", type=Path, metavar="OUT.rrd", help="write an .rrd file")
+    g.add_argument("--serve-web", action="store_true", help="serve the web viewer")
+    g.add_argument("--connect", metavar="URL", help="send to a running viewer")
+
+    p = sub.add_parser("report", help="figures (paper Figs 6-11) and metrics from a recording")
+    p.add_argument("file", type=Path)
+    p.add_argument("--out", type=Path, default=Path("report"), help="output directory")
+
+    p = sub.add_parser("recover", help="restore a complete MCAP file from a truncated one")
+    p.add_argument("file", type=Path)
+    p.add_argument("--out", type=Path, help="output file (default FILE with .recovered.mcap)")
+    return parser
+
+
+def _write_json(path: Path | None, data: dict) -> None:
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(data, indent=2, allow_nan=True) + "\n")
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from swarm import config, sim
+    from swarm.metrics import format_table
+    from swarm.progress import Progress
+
+    sc = config.load(args.scenario, args.overrides)
+    if args.faults:
+        from swarm.faults import parse_rules
+
+        parse_rules(args.faults)  # validates the grammar before running
+    with Progress(sc.ticks, enabled=not args.quiet) as bar:
+        res = sim.run(sc, args.solver, progress=bar.update)
+    print(format_table(res.summary))
+    summary = res.summary.to_dict()
+    _write_json(args.json, summary)
+    if not args.no_record:
+        from swarm.sim_outputs import write_outputs
+
+        for path in write_outputs(res, args.out):
+            print(f"wrote {path}")
+    return 0
+
+
+COMMANDS = {
+    "sim": cmd_sim,
+    "up": "swarm.launcher:main",
+    "plant": "plant.plant:main",
+    "agent": "agents.agent:main",
+    "router": "swarm.router:main",
+    "record": "swarm.recorder:main",
+    "replay": "swarm.replay:main",
+    "report": "swarm.report:main",
+    "recover": "swarm.recording_cli:recover_main",
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = COMMANDS[args.command]
+    if isinstance(handler, str):
+        import importlib
+
+        module, func = handler.split(":")
+        handler = getattr(importlib.import_module(module), func)
+    try:
+        return int(handler(args) or 0)
+    except ConfigError as exc:
+        print(f"swarm: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

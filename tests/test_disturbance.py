@@ -1,0 +1,50 @@
+import numpy as np
+import pytest
+
+from swarm.disturbance import Disturbance, DisturbanceSpec
+
+
+def test_sinusoid_matches_spec_formula():
+    dist = Disturbance(DisturbanceSpec(model="sinusoid"), np.random.default_rng(0))
+    for t in (0.0, 7.5, 100.0):
+        d = dist.sample(t, np.array([1, 2, 3]))
+        for i, row in zip((1, 2, 3), d, strict=True):
+            assert np.allclose(row, 0.1 * np.array([np.sin(0.1 * t + 1.3 * i), np.sin(0.2 * t + 0.7 + 2.1 * i)]))
+
+
+def test_constant_alternates_along_the_chain():
+    d = Disturbance(DisturbanceSpec(model="constant"), np.random.default_rng(0)).sample(3.0, np.array([1, 2, 3]))
+    assert np.allclose(d, [[0.1, -0.1], [-0.1, 0.1], [0.1, -0.1]])
+
+
+@pytest.mark.parametrize("model", ["none", "constant", "sinusoid", "random", "gust"])
+def test_bounded_by_d_max(model):
+    spec = DisturbanceSpec(model=model, amplitude=(0.5, 0.5), constant=(0.4, 0.4), d_max=(0.1, 0.05))
+    dist = Disturbance(spec, np.random.default_rng(3))
+    for t in np.arange(0, 100, 0.5):
+        d = dist.sample(t, np.arange(1, 6))
+        assert np.all(np.abs(d[:, 0]) <= 0.1) and np.all(np.abs(d[:, 1]) <= 0.05)
+
+
+def test_random_is_seeded_and_independent_of_fleet():
+    a = Disturbance(DisturbanceSpec(model="random"), np.random.default_rng(42))
+    b = Disturbance(DisturbanceSpec(model="random"), np.random.default_rng(42))
+    da = [a.sample(t, np.array([1, 2, 3])) for t in range(5)]
+    db = [b.sample(t, np.array([2])) for t in range(5)]  # UAV 2 alone
+    assert all(np.allclose(x[1], y[0]) for x, y in zip(da, db, strict=True))
+    c = Disturbance(DisturbanceSpec(model="random"), np.random.default_rng(43))
+    assert not np.allclose(da[0], c.sample(0, np.array([1, 2, 3])))
+
+
+def test_gust_shape():
+    spec = DisturbanceSpec(model="gust", amplitude=(0.1, 0.0), gust_start_s=10.0, gust_duration_s=4.0)
+    dist = Disturbance(spec, np.random.default_rng(0))
+    assert dist.sample(9.0, np.array([1]))[0, 0] == 0.0
+    assert np.isclose(dist.sample(12.0, np.array([1]))[0, 0], 0.1)  # peak at mid-gust
+    assert np.isclose(dist.sample(11.0, np.array([1]))[0, 0], 0.05)
+    assert dist.sample(15.0, np.array([1]))[0, 0] == 0.0
+
+
+def test_unknown_model_rejected():
+    with pytest.raises(ValueError, match="disturbance.model"):
+        Disturbance(DisturbanceSpec(model="storm"), np.random.default_rng(0))

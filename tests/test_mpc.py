@@ -1,0 +1,110 @@
+import math
+
+import daqp
+import numpy as np
+
+from swarm.mpc import (
+    MpcProblem,
+    MpcWeights,
+    augmented_model,
+    constraint_matrix,
+    prediction_matrices,
+    shift_row_multipliers,
+)
+
+
+def _weights(n_p=5, n_c=5, **kw):
+    base = dict(
+        n_p=n_p, n_c=n_c, dt_s=0.5, q_w=np.full(3, 5.0), r_w=np.ones(2), rho=np.full(2, 10.0),
+        u_min=np.array([-30, -math.pi / 4]), u_max=np.array([30, math.pi / 4]),
+        du_min=np.array([-5, -math.pi / 10]), du_max=np.array([5, math.pi / 10]),
+        v1max=np.full(2, 0.5), v2max=np.full(2, 0.1), eps_max=1.0,
+    )
+    base.update(kw)
+    return MpcWeights(**base)
+
+
+def test_phi_theta_against_brute_force_rollout():
+    rng = np.random.default_rng(1)
+    for n_p, n_c in [(5, 5), (8, 3), (4, 1), (1, 1)]:
+        v_r, w_r = rng.uniform(5, 20), rng.uniform(-0.2, 0.2)
+        phi, theta = prediction_matrices(v_r, w_r, 0.5, n_p, n_c)
+        at, bt = augmented_model(v_r, w_r, 0.5)
+        x0 = rng.normal(size=5)
+        du = rng.normal(size=2 * n_c)
+        x, ys = x0.copy(), []
+        for j in range(n_p):
+            step = du[2 * j : 2 * j + 2] if j < n_c else np.zeros(2)  # input held after Nc
+            x = at @ x + bt @ step
+            ys.append(x[:3])
+        assert np.allclose(phi @ x0 + theta @ du, np.concatenate(ys), atol=1e-12)
+
+
+def test_augmented_model_structure():
+    at, bt = augmented_model(15.0, 0.1, 0.5)
+    assert np.allclose(at[:3, :3], [[1, 0.05, 0], [-0.05, 1, 7.5], [0, 0, 1]])
+    assert np.allclose(at[:3, 3:], [[0.5, 0], [0, 0], [0, 0.5]])
+    assert np.allclose(at[3:], np.hstack([np.zeros((2, 3)), np.eye(2)]))
+    assert np.allclose(bt, [[0.5, 0], [0, 0], [0, 0.5], [1, 0], [0, 1]])
+
+
+def _solve_exact(prob):
+    bu = np.r_[prob.ub, prob.h]
+    bl = np.r_[prob.lb, np.full(prob.m, -1e30)]
+    x, _, flag, _ = daqp.solve(prob.P, prob.q, prob.G, np.minimum(bu, 1e30), np.maximum(bl, -1e30))
+    assert flag == 1
+    return x
+
+
+def test_one_mpc_step_by_hand_unconstrained():
+    # Np = Nc = 1, v_r = w_r = 0: W = tau^2 q I + r I = 2.25 I, b = tau q [e1, e3] = [2.5, 0].
+    prob = MpcProblem(_weights(1, 1))
+    prob.update(0.0, 0.0, np.array([1.0, 0.0, 0.0]), np.zeros(2))
+    assert np.allclose(prob.P, np.diag([2.25, 2.25, 10.0, 10.0]))
+    assert np.allclose(prob.q, [2.5, 0.0, 0.0, 0.0])
+    zeta = _solve_exact(prob)
+    assert np.allclose(zeta, [-2.5 / 2.25, 0.0, 0.0, 0.0], atol=1e-9)
+
+
+def test_one_mpc_step_by_hand_with_slack():
+    # Same, du_max = 0.5: du1 = -0.5 - 0.1 eps2 with eps2 minimising
+    # 1/2 2.25 (0.5 + 0.1 e)^2 - 2.5 (0.5 + 0.1 e) + 5 e^2  ->  e = 0.1375 / 10.0225.
+    w = _weights(1, 1, du_max=np.array([0.5, 0.5]), du_min=np.array([-0.5, -0.5]))
+    prob = MpcProblem(w)
+    prob.update(0.0, 0.0, np.array([1.0, 0.0, 0.0]), np.zeros(2))
+    zeta = _solve_exact(prob)
+    eps2 = 0.1375 / 10.0225
+    assert np.allclose(zeta, [-0.5 - 0.1 * eps2, 0.0, 0.0, eps2], atol=1e-9)
+
+
+def test_constraint_rows_have_corrected_signs():
+    g = constraint_matrix(2, np.array([0.5, 0.5]), np.array([0.1, 0.1]))
+    assert g.shape == (16, 6)
+    assert np.allclose(g[:4, :4], np.kron(np.tril(np.ones((2, 2))), np.eye(2)))
+    assert np.allclose(g[4:8, :4], -np.kron(np.tril(np.ones((2, 2))), np.eye(2)))
+    assert np.allclose(g[:8, 4], -0.5) and np.allclose(g[:8, 5], 0.0)
+    assert np.allclose(g[8:12, :4], np.eye(4)) and np.allclose(g[12:, :4], -np.eye(4))
+    assert np.allclose(g[8:, 5], -0.1) and np.allclose(g[8:, 4], 0.0)  # SPEC: -V2, not +V2
+
+
+def test_qp_bounds_and_h_follow_u_prev():
+    prob = MpcProblem(_weights(5, 5))
+    u_prev = np.array([2.0, -0.1])
+    prob.update(15.7, 0.0314, np.zeros(3), u_prev)
+    nu = 10
+    assert np.allclose(prob.h[:nu:2], 30 - 2.0) and np.allclose(prob.h[1:nu:2], math.pi / 4 + 0.1)
+    assert np.allclose(prob.h[nu : 2 * nu : 2], 30 + 2.0)
+    assert np.allclose(prob.h[2 * nu :: 2], 5.0)
+    assert np.allclose(prob.lb[-2:], 0) and np.allclose(prob.ub[-2:], 1.0)
+    assert np.all(np.isinf(prob.lb[:nu]))
+    # W is symmetric positive definite.
+    assert np.allclose(prob.P, prob.P.T) and np.linalg.eigvalsh(prob.P).min() > 0
+
+
+def test_shift_row_multipliers():
+    y = np.arange(40, dtype=float)
+    s = shift_row_multipliers(y, 5)
+    for g in range(4):
+        blk = y[g * 10 : (g + 1) * 10]
+        assert np.allclose(s[g * 10 : g * 10 + 8], blk[2:])
+        assert np.allclose(s[g * 10 + 8 : (g + 1) * 10], blk[8:])
