@@ -314,3 +314,44 @@ def replace(sc: Scenario, **sections: Any) -> Scenario:
 def with_overrides(sc: Scenario, overrides: list[str]) -> Scenario:
     """Re-validate ``sc.source_toml`` with extra overrides appended to its own."""
     return loads(sc.source_toml, [*sc.overrides, *overrides]) if overrides else sc
+
+
+# ---------------------------------------------------------------- writing
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        if isinstance(v, float) and not math.isfinite(v):
+            return ("inf" if v > 0 else "-inf") if math.isinf(v) else "nan"
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps(sc: Scenario) -> str:
+    """The effective scenario (overrides applied) as TOML text; ``loads`` inverts it.
+
+    Floats are written with ``repr`` so every value round-trips exactly: agents that receive
+    this text run bit-identical arithmetic to the plant.
+    """
+    lines = []
+    for f in dataclasses.fields(Scenario):
+        if f.name in ("source_toml", "overrides"):
+            continue
+        section = getattr(sc, f.name)
+        if f.name == "faults":
+            if section:
+                lines.append(f"faults = {_toml_value(section)}")
+            continue
+        lines.append(f"[{f.name}]")
+        for sf in dataclasses.fields(section):
+            lines.append(f"{sf.name} = {_toml_value(getattr(section, sf.name))}")
+        lines.append("")
+    # Root keys must precede tables in TOML: move the faults line to the front.
+    faults = [ln for ln in lines if ln.startswith("faults = ")]
+    return "\n".join(faults + [ln for ln in lines if not ln.startswith("faults = ")])

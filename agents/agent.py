@@ -1,0 +1,244 @@
+"""``swarm agent``: one UAV's process: joins, runs the controller of ``swarm sim``, publishes.
+
+Per measurement of tick k: the reference (the mission trajectory when it has no predecessor,
+else the predecessor's broadcast of tick k - D from the buffer, dead-reckoned if missing),
+one :class:`swarm.controller.Controller` step, then the state (for the follower), the command
+(for the plant) and the telemetry are published, in that order.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+from swarm import config as cfg
+from swarm import keys
+from swarm import messages as msg
+from swarm.controller import Controller
+from swarm.faults import injector_from_args
+from swarm.formation import PredecessorBuffer
+from swarm.proto import swarm_pb2 as pb
+from swarm.trajectories import trajectory_of
+from swarm.transport import Bus, TransportError, drain
+
+log = logging.getLogger("swarm.agent")
+
+STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
+                2: pb.SOLVER_STATUS_PRIMAL_INFEASIBLE, 3: pb.SOLVER_STATUS_NUMERICAL_ERROR,
+                4: pb.SOLVER_STATUS_INVALID_INPUT}  # fmt: skip
+PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
+
+
+class JoinFailed(RuntimeError):
+    pass
+
+
+def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout_s: float):
+    """Ask the plant's queryable for an id until accepted (the plant may start later)."""
+    req = msg.new(
+            msg.JoinRequest, run_id, 0, time.time_ns(), requested_id=requested_id,
+        role=pb.ROLE_LEADER if role == "leader" else pb.ROLE_FOLLOWER, agent_name=name, pid=os.getpid(),
+    )  # fmt: skip
+    payload = msg.encode(req)
+    t_end = time.monotonic() + timeout_s
+    drops = msg.DropCounter()
+    while time.monotonic() < t_end:
+        for raw in bus.query(keys.join_key(run_id), payload, timeout_s=1.0):
+            reply = msg.try_decode(msg.JoinReply, raw, drops, run_id=run_id, log=log)
+            if reply is None:
+                continue
+            if not reply.accepted:
+                raise JoinFailed(f"the plant refused the join: {reply.reason}")
+            return reply
+        time.sleep(0.2)
+    raise JoinFailed(f"no plant answered on {keys.join_key(run_id)} within {timeout_s:g} s")
+
+
+class Agent:
+    def __init__(
+        self, bus: Bus, run_id: str, reply, solver: str | None, inbox: queue.Queue
+    ) -> None:
+        self.bus, self.run_id = bus, run_id
+        self.uav_id = reply.uav_id
+        self.sc = cfg.loads(reply.scenario_toml)
+        self.ctrl = Controller(self.sc, solver)
+        self.trajectory = trajectory_of(self.sc)
+        self.dt = self.sc.scenario.dt_s
+        self.buffer = PredecessorBuffer(self.sc.formation.time_gap_ticks, self.dt)
+        self.cond = threading.Condition()
+        self.inbox = inbox
+        self.drops = msg.DropCounter()
+        self.pred_id = 0
+        self.pred_sub = None
+        self.subscribed_from_tick = 0
+        self.last_tick = -1
+        self.done = threading.Event()
+        self.plant_gone_since: float | None = None
+        self.wait_s = min(2.0, 0.5 * self.dt)
+        self._relink(reply.predecessor_id, 0)
+
+    # ------------------------------------------------------------------ wiring
+    def _relink(self, pred_id: int, tick: int) -> None:
+        if self.pred_sub is not None:
+            self.bus.unsubscribe(self.pred_sub)
+            self.pred_sub = None
+        with self.cond:
+            self.buffer.clear()
+            self.pred_id = pred_id
+            self.subscribed_from_tick = tick
+        if pred_id:
+            self.pred_sub = self.bus.subscribe(keys.state_key(self.run_id, pred_id), self._on_state)
+        log.info("UAV %d follows %s", self.uav_id, pred_id or "the mission trajectory")
+
+    def _on_state(self, key: str, payload: bytes) -> None:
+        s = msg.try_decode(msg.AgentState, payload, self.drops, run_id=self.run_id, log=log)
+        if s is None or s.header.uav_id != self.pred_id:
+            return
+        with self.cond:
+            self.buffer.push(
+                s.header.tick, np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps])
+            )
+            self.cond.notify_all()
+
+    def on_plant_alive(self, key: str, alive: bool) -> None:
+        try:
+            if keys.parse_key(key).topic is not keys.Topic.ALIVE_PLANT:
+                return
+        except keys.InvalidKeyError:
+            return
+        self.plant_gone_since = None if alive else time.monotonic()
+
+    # ------------------------------------------------------------------ control
+    def reference(self, k: int):
+        """(ref (5,), staleness_ticks, mode) for tick k."""
+        if self.pred_id == 0:
+            return self.trajectory.at(k * self.dt), 0, pb.MODE_NORMAL
+        j = self.buffer.wanted_tick(k)
+        with self.cond:
+            if j >= self.subscribed_from_tick:
+                self.cond.wait_for(lambda: self.buffer.has(j), timeout=self.wait_s)
+            elif len(self.buffer) == 0:  # just re-linked: the predecessor's next broadcast
+                self.cond.wait_for(lambda: len(self.buffer) > 0, timeout=self.wait_s)
+            br = self.buffer.reference(k)
+        if br is None:
+            return None, 0, pb.MODE_SAFE
+        stale = br.predicted_ticks
+        return br.ref, stale, pb.MODE_NORMAL if stale == 0 else pb.MODE_DEAD_RECKONING
+
+    def on_measurement(self, m) -> None:
+        k = m.header.tick
+        if k <= self.last_tick:
+            return  # duplicate or from the past
+        self.last_tick = k
+        pose = np.array([m.x_m, m.y_m, m.theta_rad])
+        ref, stale, mode = self.reference(k)
+        stamp = m.header.stamp_ns
+        if ref is None:
+            # No reference at all yet: hold heading at the scenario's loiter speed.
+            v, w = self.sc.vehicle.v_min_mps, 0.0
+            step = None
+        else:
+            step = self.ctrl.step(pose, ref)
+            v, w = step.v_mps, step.omega_radps
+        u = self.uav_id
+        state = msg.new(
+            msg.AgentState, self.run_id, k, stamp, u, x_m=pose[0],
+            y_m=pose[1], theta_rad=pose[2], v_mps=v, omega_radps=w, predecessor_id=self.pred_id, mode=mode,
+        )  # fmt: skip
+        self.bus.put(keys.state_key(self.run_id, u), msg.encode(state))
+        cmd = msg.new(msg.Command, self.run_id, k, stamp, u, v_mps=v, omega_radps=w)
+        self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd))
+        if step is not None:
+            self._telemetry(k, stamp, step, mode, stale)
+
+    def _telemetry(self, k, stamp, step, mode, stale) -> None:
+        qp = step.qp
+        t = msg.new(
+            msg.Telemetry, self.run_id, k, stamp, self.uav_id,
+            solver_status=STATUS_CODES.get(qp.status.value, pb.SOLVER_STATUS_NUMERICAL_ERROR),
+            solver_iterations=int(qp.iterations), solver_residual=float(qp.residual),
+            solve_time_ns=int(qp.solve_time_s * 1e9), step_time_ns=int(step.step_time_s * 1e9),
+            mode=mode, staleness_ticks=int(stale), messages_dropped_malformed=self.drops.total,
+        )  # fmt: skip
+        r = step.ref
+        t.reference.x_m, t.reference.y_m, t.reference.theta_rad = r[0], r[1], r[2]
+        t.reference.v_mps, t.reference.omega_radps = r[3], r[4]
+        t.error.xe_m, t.error.ye_m, t.error.thetae_rad = step.e[0], step.e[1], step.e[2]
+        t.u.extend(step.u.tolist())
+        t.u_c.extend(step.u_c.tolist())
+        t.d_hat.extend((-step.d_hat).tolist())  # as a physical (v, omega) disturbance
+        self.bus.put(keys.telemetry_key(self.run_id, self.uav_id), msg.encode(t))
+
+    def handle(self, item) -> None:
+        tag, key, payload = item
+        if tag == "measurement":
+            m = msg.try_decode(msg.Measurement, payload, self.drops, run_id=self.run_id, log=log)
+            if m is not None and m.header.uav_id == self.uav_id:
+                self.on_measurement(m)
+        elif tag == "topology":
+            t = msg.try_decode(msg.Topology, payload, self.drops, run_id=self.run_id, log=log)
+            if t is None:
+                return
+            links = {ln.uav_id: ln.predecessor_id for ln in t.links}
+            if self.uav_id in links and links[self.uav_id] != self.pred_id:
+                self._relink(links[self.uav_id], self.last_tick + 1)
+        elif tag == "summary":
+            if msg.try_decode(msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log):
+                self.done.set()
+
+    def run(self) -> int:
+        while not self.done.is_set():
+            for item in drain(self.inbox, 0.2):
+                self.handle(item)
+            if (
+                self.plant_gone_since is not None
+                and time.monotonic() - self.plant_gone_since > PLANT_GONE_S
+            ):
+                log.error("the plant is gone (no liveliness for %.0f s); exiting", PLANT_GONE_S)
+                return 3
+        return 0
+
+
+def serve(args: argparse.Namespace) -> int:
+    run_id = keys.validate_run_id(args.run_id)
+    name = args.name or f"{args.role}-{os.getpid()}"
+    with Bus(
+        mode="client" if args.connect else "peer", connect=args.connect, listen=args.listen,
+        config_file=args.zenoh_config, connect_timeout_s=args.join_timeout,
+        faults=injector_from_args(args, None, "agent"),
+    ) as bus:  # fmt: skip
+        inbox: queue.Queue = queue.Queue()
+        # Run-wide topics first, so no topology published right after the join is missed.
+        bus.subscribe_queue(keys.topology_key(run_id), inbox, "topology")
+        bus.subscribe_queue(keys.summary_key(run_id), inbox, "summary")
+        reply = join(bus, run_id, args.role, args.id, name, args.join_timeout)
+        agent = Agent(bus, run_id, reply, args.solver, inbox)
+        stop = agent.done
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+        u = agent.uav_id
+        bus.subscribe_queue(keys.measurement_key(run_id, u), agent.inbox, "measurement")
+        bus.watch_liveliness(keys.alive_wildcard(run_id), agent.on_plant_alive)
+        bus.token(keys.alive_uav_key(run_id, u))
+        print(
+            f"swarm agent: UAV {u} ({args.role}) joined run {run_id}, predecessor {reply.predecessor_id}",
+            flush=True,
+        )
+        return agent.run()
+
+
+def main(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return serve(args)
+    except (TransportError, JoinFailed, keys.InvalidKeyError) as exc:
+        print(f"swarm agent: error: {exc}", file=sys.stderr)
+        return 2

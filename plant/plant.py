@@ -1,0 +1,451 @@
+"""``swarm plant``: owns the true states, the disturbances and the clock (DESIGN.md).
+
+Per tick k: publish every UAV's measurement, collect the commands for k (lockstep: until all
+live agents answered or the deadline passed, then hold the last command and count a miss;
+real time: until the tick's wall-clock end), integrate (``swarm.world``), publish the truth.
+Agents join through a queryable and are watched through liveliness tokens.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from plant.membership import Chain, JoinRefused
+from swarm import config as cfg
+from swarm import keys
+from swarm import messages as msg
+from swarm.metrics import RunSummary, min_separation, uav_metrics
+from swarm.proto import swarm_pb2 as pb
+from swarm.faults import injector_from_args
+from swarm.transport import Bus, TransportError, drain
+from swarm.world import World, spawn_pose
+
+log = logging.getLogger("swarm.plant")
+
+DEPARTURE_GRACE_S = 3.0  # a token must stay gone this long (router restarts drop tokens)
+
+
+@dataclass
+class UavLog:
+    """Per-tick telemetry of one UAV, for the run summary."""
+
+    ticks: list[int] = field(default_factory=list)
+    err_xy: list[tuple[float, float]] = field(default_factory=list)
+    u: list[tuple[float, float]] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    solve_time_s: list[float] = field(default_factory=list)
+
+
+class Plant:
+    """The plant's state machine; I/O goes through ``bus`` (a :class:`swarm.transport.Bus`)."""
+
+    def __init__(
+        self,
+        sc: cfg.Scenario,
+        bus: Bus,
+        run_id: str,
+        *,
+        realtime: bool = False,
+        speed: float = 1.0,
+        min_agents: int | None = None,
+        join_timeout_s: float = 120.0,
+        deadline_s: float = 2.0,
+    ) -> None:
+        self.sc, self.bus, self.run_id = sc, bus, run_id
+        self.realtime, self.speed = realtime, speed
+        self.min_agents = min_agents or sc.fleet.count
+        self.join_timeout_s, self.deadline_s = join_timeout_s, deadline_s
+        self.dt = sc.scenario.dt_s
+        self.world = World(sc, np.random.default_rng(sc.scenario.seed))
+        self.chain = Chain()
+        self.lock = threading.Lock()
+        self.inbox: queue.Queue = queue.Queue()
+        self.drops = msg.DropCounter()
+        self.scenario_text = cfg.dumps(sc)
+        self.tick = 0
+        self.alive: set[int] = set()
+        self.gone_since: dict[int, float] = {}
+        self.pending_add: list[tuple[int, np.ndarray]] = []
+        self.last_cmd: dict[int, tuple[float, float]] = {}
+        self.logs: dict[int, UavLog] = {}
+        self.command_misses = 0
+        self.commands_rejected = 0
+        self.departures: list[int] = []
+        self.joins: list[int] = []
+        self.positions: list[dict[int, tuple[float, float]]] = []
+        self.truth: list[dict[int, np.ndarray]] = []  # pose of each UAV at each tick
+        self.stop = threading.Event()
+
+    # ------------------------------------------------------------------ membership
+    def on_join(self, payload: bytes) -> bytes:
+        """Queryable handler (Zenoh thread): assign an id, a predecessor and a spawn pose."""
+        try:
+            req = msg.decode(msg.JoinRequest, payload, run_id=self.run_id)
+        except msg.DecodeError as err:
+            if self.drops.record(err):
+                log.warning("dropping malformed join request: %s", err)
+            return self._reply(False, f"malformed join request: {err}")
+        role = "leader" if req.role == pb.ROLE_LEADER else "follower"
+        with self.lock:
+            try:
+                a = self.chain.join(role, req.requested_id)
+            except JoinRefused as exc:
+                return self._reply(False, str(exc))
+            pose = self._spawn_pose(a.uav_id)
+            self.pending_add.append((a.uav_id, pose))
+            self.joins.append(a.uav_id)
+            log.info(
+                "UAV %d joined as %s behind %d (%s)",
+                a.uav_id,
+                role,
+                a.predecessor_id,
+                req.agent_name,
+            )
+            return self._reply(True, "", a.uav_id, role, a.predecessor_id, pose)
+
+    def _spawn_pose(self, uav_id: int) -> np.ndarray:
+        idx = self.chain.order.index(uav_id)
+        if self.tick == 0 and not self.world.uav_ids:  # before the run: the scenario's poses
+            return spawn_pose(self.sc, idx)
+        # Mid-run: behind the current tail, on its heading.
+        tail = [u for u in self.chain.order if u != uav_id and u in self.world.uav_ids]
+        if not tail:
+            return spawn_pose(self.sc, idx)
+        p = self.world.pose(tail[-1])
+        back = self.sc.fleet.spawn_spacing_m
+        return np.array([p[0] - back * math.cos(p[2]), p[1] - back * math.sin(p[2]), p[2]])
+
+    def _reply(self, ok, reason, uav_id=0, role="follower", pred=0, pose=(0.0, 0.0, 0.0)) -> bytes:
+        reply = msg.new(
+            msg.JoinReply, self.run_id, self.tick, self._stamp_ns(),
+            accepted=ok, reason=reason, uav_id=uav_id,
+            role=pb.ROLE_LEADER if role == "leader" else pb.ROLE_FOLLOWER,
+            predecessor_id=pred, scenario_toml=self.scenario_text if ok else "",
+        )  # fmt: skip
+        if ok:
+            reply.spawn.x_m, reply.spawn.y_m, reply.spawn.theta_rad = (float(v) for v in pose)
+        return msg.encode(reply)
+
+    def on_liveliness(self, key: str, alive: bool) -> None:
+        try:
+            parsed = keys.parse_key(key)
+        except keys.InvalidKeyError:
+            return
+        if parsed.uav_id is None:
+            return
+        with self.lock:
+            if alive:
+                self.alive.add(parsed.uav_id)
+                self.gone_since.pop(parsed.uav_id, None)
+            else:
+                self.alive.discard(parsed.uav_id)
+                if parsed.uav_id in self.chain:
+                    self.gone_since.setdefault(parsed.uav_id, time.monotonic())
+
+    def _apply_membership(self, adds: bool = True) -> None:
+        """Between ticks: add joined UAVs, remove departed ones, publish the topology."""
+        changed, departed, joined = False, [], []
+        with self.lock:
+            now = time.monotonic()
+            for uid, since in list(self.gone_since.items()):
+                if now - since >= DEPARTURE_GRACE_S or self.stop.is_set():
+                    del self.gone_since[uid]
+                    succ = self.chain.leave(uid)
+                    self.alive.discard(uid)
+                    if uid in self.world.uav_ids:
+                        self.world.remove(uid)
+                    self.last_cmd.pop(uid, None)
+                    departed.append(uid)
+                    self.departures.append(uid)
+                    log.warning(
+                        "UAV %d departed at tick %d; successor %s re-links", uid, self.tick, succ
+                    )
+                    changed = True
+            for uid, pose in self.pending_add if adds else ():
+                if uid in self.chain and uid not in self.world.uav_ids:
+                    self.world.add(uid, pose)
+                    joined.append(uid)
+                    changed = True
+            if adds:
+                self.pending_add.clear()
+            links = self.chain.links()
+        if changed:
+            self._publish_topology(links, departed, joined)
+
+    def _publish_topology(self, links, departed, joined, reason="membership") -> None:
+        m = msg.new(msg.Topology, self.run_id, self.tick, self._stamp_ns(), reason=reason)
+        for u, p in links:
+            m.links.add(uav_id=u, predecessor_id=p)
+        m.departed.extend(departed)
+        m.joined.extend(joined)
+        self.bus.put(keys.topology_key(self.run_id), msg.encode(m))
+
+    # ------------------------------------------------------------------ the run
+    def _stamp_ns(self) -> int:
+        return int(round(self.tick * self.dt * 1e9))
+
+    def wait_for_agents(self) -> None:
+        t_end = time.monotonic() + self.join_timeout_s
+        log.info("waiting for %d agents (run %s)", self.min_agents, self.run_id)
+        while True:
+            with self.lock:
+                n = len(self.chain)
+                # An agent declares its token after subscribing: once every token is seen, no
+                # agent can miss tick 0.
+                ready = n >= self.min_agents and all(u in self.alive for u in self.chain.order)
+            if ready:
+                break
+            if time.monotonic() > t_end:
+                raise TimeoutError(
+                    f"only {n} of {self.min_agents} agents joined within {self.join_timeout_s:g} s "
+                    f"(is the router reachable and are the agents started with --run-id {self.run_id}?)"
+                )
+            if self.stop.wait(0.02):
+                return
+            self._apply_membership(adds=False)  # an agent may die before the start
+        with self.lock:  # initial poses follow the chain order, whoever joined first
+            self.pending_add = [(u, spawn_pose(self.sc, i)) for i, u in enumerate(self.chain.order)]
+        self._apply_membership()
+
+    def run(self) -> RunSummary:
+        t_wall = time.perf_counter()
+        self.wait_for_agents()
+        self.tick_times: list[float] = []
+        t_start = time.monotonic()
+        for k in range(self.sc.ticks):
+            if self.stop.is_set():
+                break
+            self.tick = k
+            self._apply_membership()
+            t_tick = time.perf_counter()
+            ids = list(self.world.uav_ids)
+            self.truth.append({u: self.world.pose(u) for u in ids})
+            for u in ids:
+                p = self.world.pose(u)
+                m = msg.new(
+            msg.Measurement, self.run_id, k, self._stamp_ns(), u, x_m=p[0], y_m=p[1], theta_rad=p[2], sim_time_s=k * self.dt,
+                )  # fmt: skip
+                self.bus.put(keys.measurement_key(self.run_id, u), msg.encode(m))
+            got = self._collect_commands(k, set(ids), t_start)
+            self.tick_times.append(time.perf_counter() - t_tick)
+            cmds = np.zeros((len(ids), 2))
+            missed = []
+            for i, u in enumerate(ids):
+                if u in got:
+                    self.last_cmd[u] = got[u]
+                else:
+                    self.command_misses += 1
+                    missed.append(u)
+                cmds[i] = self.last_cmd.get(u, (0.0, 0.0))
+            self.world.step(k, cmds)
+            self._publish_truth(k, ids, missed)
+        # Late telemetry of the last tick.
+        self._drain_inbox(0.3)
+        self.wall_time_s = time.perf_counter() - t_wall
+        summary = self.summary()
+        self.bus.put(keys.summary_key(self.run_id), msg.encode(self._summary_msg(summary)))
+        return summary
+
+    def _collect_commands(
+        self, k: int, ids: set[int], t_start: float
+    ) -> dict[int, tuple[float, float]]:
+        got: dict[int, tuple[float, float]] = {}
+        if self.realtime:
+            t_end = t_start + (k + 1) * self.dt / self.speed
+        else:
+            t_end = time.monotonic() + self.deadline_s
+        while True:
+            with self.lock:
+                # Only live UAVs are waited for; a departing one is held, not waited on.
+                waiting = {u for u in ids if u not in self.gone_since} - set(got)
+            if not self.realtime and not waiting:
+                return got
+            left = t_end - time.monotonic()
+            if left <= 0:
+                return got
+            for item in drain(self.inbox, min(left, 0.05)):
+                self._handle(item, k, got)
+
+    def _drain_inbox(self, timeout_s: float) -> None:
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end:
+            items = drain(self.inbox, 0.05)
+            for item in items:
+                self._handle(item, self.tick, {})
+            if not items:
+                break
+
+    def _handle(self, item, k: int, got: dict) -> None:
+        tag, key, payload = item
+        if tag == "command":
+            c = msg.try_decode(msg.Command, payload, self.drops, run_id=self.run_id, log=log)
+            if c is None:
+                return
+            u, tk = c.header.uav_id, c.header.tick
+            if u not in self.world.uav_ids or tk != k:
+                return  # late (already held) or not flying: not an error
+            vs = self.sc.vehicle
+            # Commands outside the physical envelope (with a margin for the disturbance) are
+            # rejected, never integrated; NaN/inf never decode.
+            if not (vs.v_min_mps - 1.0 <= c.v_mps <= vs.v_max_mps + 1.0
+                    and abs(c.omega_radps) <= vs.omega_max_radps + 1.0):  # fmt: skip
+                self.commands_rejected += 1
+                if self.drops.record("Command.out_of_range"):
+                    log.warning(
+                        "rejecting out-of-range command from UAV %d: v=%g omega=%g",
+                        u,
+                        c.v_mps,
+                        c.omega_radps,
+                    )
+                return
+            got[u] = (c.v_mps, c.omega_radps)
+        elif tag == "telemetry":
+            t = msg.try_decode(msg.Telemetry, payload, self.drops, run_id=self.run_id, log=log)
+            if t is None:
+                return
+            lg = self.logs.setdefault(t.header.uav_id, UavLog())
+            lg.ticks.append(t.header.tick)
+            lg.err_xy.append((t.error.xe_m, t.error.ye_m))
+            lg.u.append((t.u[0], t.u[1]))
+            lg.iterations.append(t.solver_iterations)
+            lg.solve_time_s.append(t.solve_time_ns * 1e-9)
+
+    def _publish_truth(self, k: int, ids: list[int], missed: list[int]) -> None:
+        m = msg.new(msg.PlantState, self.run_id, k, self._stamp_ns(), sim_time_s=k * self.dt)
+        pose_k = self.truth[-1]
+        for i, u in enumerate(ids):
+            p = pose_k[u]
+            m.uavs.add(
+                uav_id=u, x_m=p[0], y_m=p[1], theta_rad=p[2],
+                v_applied_mps=self.world.last_applied[i, 0], omega_applied_radps=self.world.last_applied[i, 1],
+                d_v=self.world.last_d[i, 0], d_omega=self.world.last_d[i, 1], command_missed=u in missed,
+            )  # fmt: skip
+        self.bus.put(keys.plant_state_key(self.run_id), msg.encode(m))
+
+    # ------------------------------------------------------------------ summary
+    def summary(self) -> RunSummary:
+        sc = self.sc
+        u_min, u_max = np.asarray(sc.mpc.u_min), np.asarray(sc.mpc.u_max)
+        uavs = []
+        for uid in sorted(self.logs):
+            lg = self.logs[uid]
+            order = np.argsort(lg.ticks, kind="stable")
+            t_s = np.asarray(lg.ticks)[order] * self.dt
+            uavs.append(
+                uav_metrics(
+                    uid,
+                    t_s,
+                    np.asarray(lg.err_xy)[order],
+                    np.asarray(lg.u)[order],
+                    u_min,
+                    u_max,
+                    np.asarray(lg.iterations)[order],
+                    np.asarray(lg.solve_time_s)[order],
+                    sc.scenario.duration_s,
+                )  # fmt: skip
+            )
+        ids = sorted(self.chain.ever)
+        pos = np.full((len(self.truth), len(ids), 2), np.nan)
+        for k, poses in enumerate(self.truth):
+            for j, u in enumerate(ids):
+                if u in poses:
+                    pos[k, j] = poses[u][:2]
+        return RunSummary(
+            scenario=sc.scenario.name, solver=sc.solver.kind, ticks=len(self.truth),
+            wall_time_s=getattr(self, "wall_time_s", 0.0),
+            min_separation_m=min_separation(pos) if len(ids) > 1 else float("inf"), uavs=uavs,
+        )  # fmt: skip
+
+    def _summary_msg(self, s: RunSummary):
+        m = msg.new(
+            msg.RunSummary, self.run_id, self.tick, self._stamp_ns(),
+            scenario=s.scenario, solver=s.solver, ticks=s.ticks, wall_time_s=s.wall_time_s,
+            min_separation_m=s.min_separation_m if math.isfinite(s.min_separation_m) else 0.0,
+            command_misses=self.command_misses, departures=len(self.departures),
+        )  # fmt: skip
+        for u in s.uavs:
+            m.uavs.add(
+                uav_id=u.id, rms_error_m=u.rms_error_m, rms_error_second_half_m=u.rms_error_second_half_m,
+                final_error_m=u.final_error_m, max_u_violation=u.max_u_violation,
+                solver_iterations_p50=u.solver_iterations_p50, solver_iterations_p99=u.solver_iterations_p99,
+                solver_iterations_max=u.solver_iterations_max, solve_time_p50_s=u.solve_time_p50_s,
+                solve_time_p99_s=u.solve_time_p99_s,
+            )  # fmt: skip
+        return m
+
+    def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ids (N,), poses (K, N, 3)) of every UAV that flew (NaN where absent)."""
+        ids = sorted(self.chain.ever)
+        pos = np.full((len(self.truth), len(ids), 3), np.nan)
+        for k, poses in enumerate(self.truth):
+            for j, u in enumerate(ids):
+                if u in poses:
+                    pos[k, j] = poses[u]
+        return np.asarray(ids), pos
+
+
+def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
+    run_id = keys.validate_run_id(args.run_id)
+    with Bus(
+        mode="client" if args.connect else "peer", connect=args.connect, listen=args.listen,
+        config_file=args.zenoh_config, faults=injector_from_args(args, sc, "plant"),
+    ) as bus:  # fmt: skip
+        plant = Plant(
+            sc, bus, run_id, realtime=args.realtime, speed=args.speed, min_agents=args.min_agents,
+            join_timeout_s=args.join_timeout, deadline_s=args.deadline_ms / 1000.0,
+        )  # fmt: skip
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: plant.stop.set())
+        bus.token(keys.alive_plant_key(run_id))
+        bus.subscribe_queue(
+            keys.uav_topic_wildcard(run_id, keys.Topic.COMMAND), plant.inbox, "command"
+        )
+        bus.subscribe_queue(
+            keys.uav_topic_wildcard(run_id, keys.Topic.TELEMETRY), plant.inbox, "telemetry"
+        )
+        bus.queryable(keys.join_key(run_id), plant.on_join)
+        bus.watch_liveliness(keys.alive_wildcard(run_id), plant.on_liveliness)
+        print(
+            f"swarm plant: run {run_id}, scenario {sc.scenario.name}, waiting for {plant.min_agents} agents",
+            flush=True,
+        )
+        try:
+            summary = plant.run()
+        except TimeoutError as exc:
+            print(f"swarm plant: error: {exc}", file=sys.stderr)
+            return 3
+        data = summary.to_dict()
+        data.update(command_misses=plant.command_misses, commands_rejected=plant.commands_rejected,
+                    departures=plant.departures, joins=plant.joins,
+                    tick_time_p50_s=float(np.percentile(plant.tick_times, 50)) if plant.tick_times else None,
+                    tick_time_p99_s=float(np.percentile(plant.tick_times, 99)) if plant.tick_times else None,
+                    malformed_dropped=plant.drops.as_dict())  # fmt: skip
+        if args.json:
+            args.json.write_text(json.dumps(data, indent=2) + "\n")
+        if args.trajectory:
+            ids, pos = plant.trajectory()
+            np.savez_compressed(args.trajectory, uav_ids=ids, pose=pos)
+        print("SUMMARY " + json.dumps(data), flush=True)
+        time.sleep(0.2)  # let the summary reach the agents before the session closes
+    return 0
+
+
+def main(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
+    sc = cfg.load(args.scenario, args.overrides)
+    try:
+        return serve(args, sc)
+    except (TransportError, keys.InvalidKeyError) as exc:
+        print(f"swarm plant: error: {exc}", file=sys.stderr)
+        return 2

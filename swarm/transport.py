@@ -1,0 +1,233 @@
+"""Zenoh transport: one session per process, owned by a context manager.
+
+Every process (router, plant, agent, recorder) opens its session through :class:`Bus`.
+Choices, with the reasons measured in DESIGN.md:
+- multicast scouting is off: it does not cross container networks and makes tests leak
+  into each other; processes connect to explicit router endpoints;
+- state and command publishers use congestion control BLOCK and reliable transport: the
+  default DROP loses messages silently under load;
+- callbacks only enqueue: they run on Zenoh's threads, and a slow callback stalls the
+  session. Decoding and logic happen on the process's own thread;
+- the session is always closed (a session with callback subscribers that is not closed can
+  hang the interpreter at exit).
+An optional fault injector (``swarm.faults``) sits between the process and the wire.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+DEFAULT_PORT = 7447
+DEFAULT_LISTEN = f"tcp/0.0.0.0:{DEFAULT_PORT}"
+
+Callback = Callable[[str, bytes], None]
+
+
+class TransportError(RuntimeError):
+    """The Zenoh session could not be opened or used (bad endpoint, config file)."""
+
+
+def make_config(
+    mode: str,
+    connect: Iterable[str] = (),
+    listen: Iterable[str] = (),
+    config_file: Path | None = None,
+    connect_timeout_s: float = 30.0,
+) -> zenoh.Config:
+    """A Zenoh config: ``mode`` client | peer | router, explicit endpoints, no multicast.
+
+    A client gives up with a clear error after ``connect_timeout_s`` without a router.
+    """
+    try:
+        conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    except Exception as exc:  # zenoh raises its own ZError with the parser's message
+        raise TransportError(f"--zenoh-config {config_file}: {exc}") from None
+    try:
+        conf.insert_json5("mode", json.dumps(mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        if connect := list(connect):
+            conf.insert_json5("connect/endpoints", json.dumps(connect))
+        if listen := list(listen):
+            conf.insert_json5("listen/endpoints", json.dumps(listen))
+        if mode == "client":
+            # Retry the router for a while (compose start order), then fail loudly.
+            conf.insert_json5("connect/timeout_ms", str(int(connect_timeout_s * 1000)))
+        # A 1 s lease detects a dead (SIGKILLed, SIGSTOPped) peer quickly; the default is 10 s.
+        conf.insert_json5("transport/link/tx/lease", "1000")
+    except Exception as exc:
+        raise TransportError(f"zenoh config: {exc}") from None
+    return conf
+
+
+class Bus:
+    """A Zenoh session with the few operations the swarm needs.
+
+    Publish encoded bytes, subscribe with a callback (run on Zenoh's thread: keep it short,
+    or use :meth:`subscribe_queue`), query a queryable, declare liveliness tokens.
+    """
+
+    def __init__(
+        self,
+        *,
+        mode: str = "client",
+        connect: Iterable[str] = (),
+        listen: Iterable[str] = (),
+        config_file: Path | None = None,
+        faults: Any = None,
+        connect_timeout_s: float = 30.0,
+    ) -> None:
+        self._conf = make_config(mode, connect, listen, config_file, connect_timeout_s)
+        self.mode = mode
+        self.faults = faults  # swarm.faults.FaultInjector or None
+        self._session: zenoh.Session | None = None
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._entities: list[Any] = []
+        self._lock = threading.Lock()
+
+    # ------------------------------------------------------------------ lifecycle
+    def __enter__(self) -> Bus:
+        try:
+            self._session = zenoh.open(self._conf)
+        except Exception as exc:
+            raise TransportError(f"cannot open a Zenoh session: {exc}") from None
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.faults is not None:
+            self.faults.close()
+        with self._lock:
+            entities, self._entities = self._entities, []
+            self._publishers.clear()
+        for ent in reversed(entities):
+            try:
+                ent.undeclare()
+            except Exception:  # already gone with a dead session: nothing to release
+                pass
+        if self._session is not None:
+            session, self._session = self._session, None
+            session.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise TransportError("the Zenoh session is not open (use Bus as a context manager)")
+        return self._session
+
+    # ------------------------------------------------------------------ pub / sub
+    def _publisher(self, key: str) -> zenoh.Publisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            pub = self.session.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+            with self._lock:
+                self._publishers[key] = pub
+                self._entities.append(pub)
+        return pub
+
+    def put(self, key: str, payload: bytes) -> None:
+        """Publish ``payload`` on ``key`` (through the fault injector if any)."""
+        if self.faults is not None:
+            self.faults.on_publish(key, payload, self._put_raw)
+        else:
+            self._put_raw(key, payload)
+
+    def _put_raw(self, key: str, payload: bytes) -> None:
+        if self._session is not None:
+            self._publisher(key).put(payload)
+
+    def subscribe(self, key_expr: str, callback: Callback) -> Any:
+        """Call ``callback(key, payload)`` for each sample on ``key_expr`` (Zenoh thread)."""
+        deliver = callback
+        if self.faults is not None:
+            deliver = lambda k, p: self.faults.on_receive(k, p, callback)  # noqa: E731
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            deliver(str(sample.key_expr), sample.payload.to_bytes())
+
+        sub = self.session.declare_subscriber(key_expr, on_sample)
+        with self._lock:
+            self._entities.append(sub)
+        return sub
+
+    def subscribe_queue(self, key_expr: str, q: queue.Queue, tag: Any = None) -> Any:
+        """Enqueue ``(tag, key, payload)`` for each sample on ``key_expr``."""
+        return self.subscribe(key_expr, lambda k, p: q.put((tag, k, p)))
+
+    def unsubscribe(self, entity: Any) -> None:
+        with self._lock:
+            if entity in self._entities:
+                self._entities.remove(entity)
+        try:
+            entity.undeclare()
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------------ queries
+    def queryable(self, key_expr: str, handler: Callable[[bytes], bytes | None]) -> Any:
+        """Answer queries on ``key_expr`` with ``handler(request_payload) -> reply``."""
+
+        def on_query(query: zenoh.Query) -> None:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            reply = handler(payload)
+            if reply is not None:
+                query.reply(query.key_expr, reply)
+
+        q = self.session.declare_queryable(key_expr, on_query)
+        with self._lock:
+            self._entities.append(q)
+        return q
+
+    def query(self, key_expr: str, payload: bytes, timeout_s: float) -> list[bytes]:
+        """Ask ``key_expr``; the payloads of the replies that arrived within ``timeout_s``."""
+        out = []
+        for reply in self.session.get(key_expr, payload=payload, timeout=timeout_s):
+            if reply.ok is not None:
+                out.append(reply.ok.payload.to_bytes())
+        return out
+
+    # ------------------------------------------------------------------ liveliness
+    def token(self, key: str) -> Any:
+        """Declare a liveliness token; undeclared on close (or seen dead on a crash)."""
+        tok = self.session.liveliness().declare_token(key)
+        with self._lock:
+            self._entities.append(tok)
+        return tok
+
+    def watch_liveliness(self, key_expr: str, callback: Callable[[str, bool], None]) -> Any:
+        """``callback(key, alive)`` when a token matching ``key_expr`` appears or vanishes
+        (tokens alive at declaration are reported too)."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+        with self._lock:
+            self._entities.append(sub)
+        return sub
+
+
+def drain(q: queue.Queue, timeout_s: float) -> list:
+    """All items of ``q``: wait up to ``timeout_s`` for the first, then take what is there."""
+    items = []
+    try:
+        items.append(q.get(timeout=timeout_s) if timeout_s > 0 else q.get_nowait())
+    except queue.Empty:
+        return items
+    while True:
+        try:
+            items.append(q.get_nowait())
+        except queue.Empty:
+            return items
