@@ -86,6 +86,7 @@ class Plant:
         self.positions: list[dict[int, tuple[float, float]]] = []
         self.truth: list[dict[int, np.ndarray]] = []  # pose of each UAV at each tick
         self.stop = threading.Event()
+        self.progress = False
 
     # ------------------------------------------------------------------ membership
     def on_join(self, payload: bytes) -> bytes:
@@ -250,6 +251,8 @@ class Plant:
                 cmds[i] = self.last_cmd.get(u, (0.0, 0.0))
             self.world.step(k, cmds)
             self._publish_truth(k, ids, missed)
+            if self.progress and (k % 10 == 9 or k + 1 == self.sc.ticks):
+                print(f"PROGRESS {k + 1} {self.sc.ticks}", flush=True)
         # Late telemetry of the last tick.
         self._drain_inbox(0.3)
         self.wall_time_s = time.perf_counter() - t_wall
@@ -405,6 +408,7 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             sc, bus, run_id, realtime=args.realtime, speed=args.speed, min_agents=args.min_agents,
             join_timeout_s=args.join_timeout, deadline_s=args.deadline_ms / 1000.0,
         )  # fmt: skip
+        plant.progress = args.progress
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: plant.stop.set())
         bus.token(keys.alive_plant_key(run_id))

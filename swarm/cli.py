@@ -147,6 +147,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--deadline-ms", type=_positive_float, default=2000.0, help="lockstep command deadline")
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--trajectory", type=Path, metavar="PATH", help="write true states to .npz")
+    p.add_argument("--progress", action="store_true", help="print PROGRESS lines (for swarm up)")
     _add_faults(p)
 
     p = sub.add_parser("agent", help="one UAV's controller process")
@@ -169,6 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_zenoh(p)
     p.add_argument("--out", type=Path, default=Path(_env("SWARM_OUT", "recordings")), help="output directory")
     p.add_argument("--rerun-url", default=_env("SWARM_RERUN_URL"), help="stream to this Rerun viewer")
+    p.add_argument("--viewer", action="store_true", help="spawn a Rerun viewer and stream to it")
 
     p = sub.add_parser("replay", help="replay an MCAP recording in Rerun")
     p.add_argument("file", type=Path)
