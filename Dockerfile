@@ -1,0 +1,89 @@
+# One image for every swarm process: router, plant, agents, recorder (and the Rerun viewer).
+#
+#   docker build -t swarm:latest .
+#   docker build --build-arg BASE_IMAGE=swarm-base:test -t swarm:latest .   # no registry
+#
+# Python packages come from PyPI, or, when docker/wheels/ holds wheels (see
+# docker/fetch-wheels.sh), from those wheels only, with no network access at all.
+# Works with the legacy builder and BuildKit alike (no BuildKit-only syntax).
+
+ARG BASE_IMAGE=python:3.11-slim
+
+# ---- deps: the virtualenv with the project's dependencies -------------------------
+# A separate stage so that the wheels (~370 MB) never end up in a layer of the final
+# image, and so that the dependency layer is rebuilt only when pyproject.toml changes.
+FROM ${BASE_IMAGE} AS deps
+SHELL ["/bin/sh", "-eu", "-c"]
+ENV PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_NO_CACHE_DIR=1 PIP_ROOT_USER_ACTION=ignore
+# A venv in both cases: python:3.11-slim's own site-packages would do, but Debian's
+# python3 (the locally made base) refuses system-wide pip installs (PEP 668).
+RUN python3 -m venv /opt/venv
+COPY docker/wheels/ /wheels/
+COPY pyproject.toml /tmp/pyproject.toml
+# The dependency list is read from pyproject.toml, the single source of truth.
+# --no-index whenever wheels were staged: a partial set must fail, not half-download.
+# The build requirements are kept as wheels in /buildreqs so that the final stage can
+# `pip install .` without any network either.
+RUN if ls /wheels/*.whl >/dev/null 2>&1; then \
+        export PIP_NO_INDEX=1 PIP_FIND_LINKS=/wheels; \
+    fi; \
+    /opt/venv/bin/python -c 'import tomllib, sys; m = tomllib.load(open(sys.argv[1], "rb")); \
+print("\n".join(m["project"]["dependencies"])); \
+print("\n".join(m["build-system"]["requires"]), file=open("/tmp/buildreqs.txt", "w"))' \
+        /tmp/pyproject.toml >/tmp/requirements.txt; \
+    /opt/venv/bin/pip install -r /tmp/requirements.txt; \
+    /opt/venv/bin/pip wheel --wheel-dir /buildreqs -r /tmp/buildreqs.txt
+
+# ---- source: the build context minus the staged wheels ------------------------------
+# .dockerignore cannot drop docker/wheels/ (the deps stage needs it), so the source tree
+# is trimmed here and only the trimmed copy reaches the final image.
+FROM ${BASE_IMAGE} AS source
+COPY . /src
+RUN rm -rf /src/docker
+
+# ---- runtime ----------------------------------------------------------------------
+FROM ${BASE_IMAGE}
+SHELL ["/bin/sh", "-eu", "-c"]
+
+# uid 1000: the usual first user on a Linux host, so bind-mounted output is theirs by
+# default; compose may still run any service as another uid (the recorder does).
+# numba caches compiled code (cache=True) next to the module by default, in the
+# root-owned site-packages, and fails there; NUMBA_CACHE_DIR points it at a
+# world-writable (sticky) directory instead, which compose shares as a volume.
+RUN useradd --uid 1000 --user-group --create-home --shell /usr/sbin/nologin swarm \
+    && mkdir -p /recordings /var/cache/numba \
+    && chown swarm:swarm /recordings \
+    && chmod 1777 /var/cache/numba
+
+ENV PATH=/opt/venv/bin:$PATH \
+    PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_ROOT_USER_ACTION=ignore \
+    NUMBA_CACHE_DIR=/var/cache/numba \
+    MPLCONFIGDIR=/tmp/matplotlib \
+    HOME=/home/swarm
+
+COPY --from=deps /opt/venv /opt/venv
+COPY --from=deps /buildreqs /tmp/buildreqs
+COPY --from=source /src /src
+WORKDIR /src
+# Installed the way the README installs it; the dependencies are already satisfied, so
+# pip needs nothing but the build backend, from the wheels kept by the deps stage.
+RUN PIP_NO_INDEX=1 PIP_FIND_LINKS=/tmp/buildreqs pip install . \
+    && rm -rf /tmp/buildreqs /src/build \
+    && swarm --help >/dev/null
+
+# HOME is fixed (not taken from /etc/passwd) so that a service run as another uid (the
+# recorder runs as the invoking user) still finds the Rerun settings written here.
+# Numeric, so that runtimes can tell it is not root without reading /etc/passwd.
+USER 1000:1000
+WORKDIR /home/swarm
+# Rerun's usage analytics: off, containers must not phone home (config file, read by
+# the viewer and the SDK alike; world-readable).
+RUN rerun analytics disable >/dev/null 2>&1 \
+    && test -f /home/swarm/.config/rerun/analytics.json
+EXPOSE 7447
+ENTRYPOINT ["swarm"]
+CMD ["--help"]
