@@ -225,6 +225,7 @@ def serve(args: argparse.Namespace) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
         u = agent.uav_id
+        bus.declare(keys.state_key(run_id, u), keys.command_key(run_id, u), keys.telemetry_key(run_id, u))
         bus.subscribe_queue(keys.measurement_key(run_id, u), agent.inbox, "measurement")
         bus.watch_liveliness(keys.alive_wildcard(run_id), agent.on_plant_alive)
         bus.token(keys.alive_uav_key(run_id, u))

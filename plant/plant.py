@@ -33,7 +33,7 @@ from swarm.world import World, spawn_pose
 
 log = logging.getLogger("swarm.plant")
 
-DEPARTURE_GRACE_S = 3.0  # a token must stay gone this long (router restarts drop tokens)
+DEPARTURE_GRACE_S = 3.0  # default: a token must stay gone this long (router restarts drop tokens)
 
 
 @dataclass
@@ -61,7 +61,9 @@ class Plant:
         min_agents: int | None = None,
         join_timeout_s: float = 120.0,
         deadline_s: float = 2.0,
+        departure_grace_s: float = DEPARTURE_GRACE_S,
     ) -> None:
+        self.departure_grace_s = departure_grace_s
         self.sc, self.bus, self.run_id = sc, bus, run_id
         self.realtime, self.speed = realtime, speed
         self.min_agents = min_agents or sc.fleet.count
@@ -160,7 +162,7 @@ class Plant:
         with self.lock:
             now = time.monotonic()
             for uid, since in list(self.gone_since.items()):
-                if now - since >= DEPARTURE_GRACE_S or self.stop.is_set():
+                if now - since >= self.departure_grace_s or self.stop.is_set():
                     del self.gone_since[uid]
                     succ = self.chain.leave(uid)
                     self.alive.discard(uid)
@@ -378,6 +380,7 @@ class Plant:
             command_misses=self.command_misses, departures=len(self.departures),
         )  # fmt: skip
         for u in s.uavs:
+            u = _finite(u)
             m.uavs.add(
                 uav_id=u.id, rms_error_m=u.rms_error_m, rms_error_second_half_m=u.rms_error_second_half_m,
                 final_error_m=u.final_error_m, max_u_violation=u.max_u_violation,
@@ -398,6 +401,17 @@ class Plant:
         return np.asarray(ids), pos
 
 
+def _finite(u):
+    """The wire carries no NaN: a metric without samples (a UAV that left before the second
+    half) is sent as -1."""
+    import dataclasses
+
+    vals = {f.name: getattr(u, f.name) for f in dataclasses.fields(u)}
+    return dataclasses.replace(
+        u, **{k: -1.0 for k, v in vals.items() if isinstance(v, float) and not math.isfinite(v)}
+    )
+
+
 def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
     run_id = keys.validate_run_id(args.run_id)
     with Bus(
@@ -407,10 +421,12 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         plant = Plant(
             sc, bus, run_id, realtime=args.realtime, speed=args.speed, min_agents=args.min_agents,
             join_timeout_s=args.join_timeout, deadline_s=args.deadline_ms / 1000.0,
+            departure_grace_s=args.departure_grace,
         )  # fmt: skip
         plant.progress = args.progress
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: plant.stop.set())
+        bus.declare(keys.topology_key(run_id), keys.summary_key(run_id), keys.plant_state_key(run_id))
         bus.token(keys.alive_plant_key(run_id))
         bus.subscribe_queue(
             keys.uav_topic_wildcard(run_id, keys.Topic.COMMAND), plant.inbox, "command"
@@ -441,7 +457,7 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             ids, pos = plant.trajectory()
             np.savez_compressed(args.trajectory, uav_ids=ids, pose=pos)
         print("SUMMARY " + json.dumps(data), flush=True)
-        time.sleep(0.2)  # let the summary reach the agents before the session closes
+        time.sleep(0.5)  # let the summary reach the agents before the session closes
     return 0
 
 

@@ -145,6 +145,10 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     p.add_argument("--join-timeout", type=_positive_float, default=120.0, help="seconds to wait for agents")
     p.add_argument("--deadline-ms", type=_positive_float, default=2000.0, help="lockstep command deadline")
+    p.add_argument(
+        "--departure-grace", type=_positive_float, default=3.0,
+        help="seconds a UAV's liveliness token must stay gone before it counts as departed",
+    )  # fmt: skip
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--trajectory", type=Path, metavar="PATH", help="write true states to .npz")
     p.add_argument("--progress", action="store_true", help="print PROGRESS lines (for swarm up)")

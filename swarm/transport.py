@@ -137,6 +137,13 @@ class Bus:
                 self._entities.append(pub)
         return pub
 
+    def declare(self, *keys: str) -> None:
+        """Declare publishers up front: the first sample of a publisher declared at put time
+        can reach a subscriber after samples of older publishers, or not at all before the
+        session closes."""
+        for key in keys:
+            self._publisher(key)
+
     def put(self, key: str, payload: bytes) -> None:
         """Publish ``payload`` on ``key`` (through the fault injector if any)."""
         if self.faults is not None:

@@ -1,0 +1,86 @@
+"""Shared fixtures. Processes started by tests are tracked so that none outlives the suite."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+STARTED: list[subprocess.Popen] = []
+# Every process the suite starts inherits this marker, so tests/test_zz_leftovers.py can find
+# any survivor (grandchildren of `swarm up` included) by scanning /proc.
+SESSION_MARKER = f"swarm-tests-{os.getpid()}-{time.time_ns()}"
+os.environ["SWARM_TEST_SESSION"] = SESSION_MARKER
+
+
+def marked_processes() -> list[int]:
+    """Pids (other than this one) whose environment carries this session's marker."""
+    needle = f"SWARM_TEST_SESSION={SESSION_MARKER}".encode()
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            if needle in (d / "environ").read_bytes().split(b"\0"):
+                stat = (d / "stat").read_text()
+                if ") Z" not in stat:  # zombies hold no resources and are reaped by init
+                    pids.append(int(d.name))
+        except OSError:
+            continue
+    return pids
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def swarm_argv(*args: str) -> list[str]:
+    return [sys.executable, "-m", "swarm.cli", *args]
+
+
+def start(*args: str, **kw) -> subprocess.Popen:
+    """Start ``swarm ARGS`` as a child of the test process (tracked, killed at the end)."""
+    kw.setdefault("stdout", subprocess.PIPE)
+    kw.setdefault("stderr", subprocess.PIPE)
+    kw.setdefault("text", True)
+    proc = subprocess.Popen(swarm_argv(*args), cwd=ROOT, start_new_session=True, **kw)
+    STARTED.append(proc)
+    return proc
+
+
+def stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+@pytest.fixture
+def router():
+    """A ``swarm router`` on a free loopback port; yields its endpoint."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = start("router", "--listen", endpoint)
+    time.sleep(0.5)
+    yield endpoint
+    stop(proc)
+
+
+def pytest_sessionfinish(session, exitstatus):
+    for proc in STARTED:
+        if proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
