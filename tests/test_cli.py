@@ -1,0 +1,76 @@
+"""The command line: one-line errors with exit code 2, the summary JSON of `swarm sim`."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from swarm.cli import build_parser
+
+
+def _swarm(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "swarm.cli", *args], capture_output=True, text=True, timeout=300, cwd=cwd
+    )
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["sim", "no-such"], "scenario: 'no-such' is not a file or a shipped scenario"),
+        (["sim", "paper", "--set", "mpc.horizon_predict=0"], "mpc.horizon_predict: got 0; allowed range"),
+        (["sim", "paper", "--set", "observer.enabled=maybe"], "observer.enabled: got 'maybe'"),
+        (["sim", "paper", "--set", "novalue"], "expected KEY=VALUE"),
+        (["sim", "paper", "--set", "mpc.typo=1"], "mpc.typo: unknown key"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, needle):
+    out = _swarm(*args)
+    assert out.returncode == 2
+    err = out.stderr.strip()
+    assert needle in err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_bad_scenario_file(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[mpc]\nrho = [1.0, 'x']\n")
+    out = _swarm("sim", str(bad))
+    assert out.returncode == 2 and "mpc.rho[1]: got 'x'" in out.stderr
+    garbage = tmp_path / "garbage.toml"
+    garbage.write_bytes(b"\xff\xfe[[[")
+    out = _swarm("sim", str(garbage))
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
+
+
+def test_bad_arguments_exit_2():
+    out = _swarm("up", "--followers", "-3")
+    assert out.returncode == 2 and "--followers" in out.stderr
+    out = _swarm("sim", "--solver", "magic")
+    assert out.returncode == 2 and "invalid choice" in out.stderr
+
+
+def test_sim_json_summary(tmp_path):
+    js = tmp_path / "s.json"
+    out = _swarm("sim", "paper", "--json", str(js), "--out", str(tmp_path / "rec"), "--quiet")
+    assert out.returncode == 0, out.stderr
+    data = json.loads(js.read_text())
+    assert set(data) >= {"scenario", "solver", "ticks", "wall_time_s", "min_separation_m", "uavs"}
+    assert data["ticks"] == 400 and len(data["uavs"]) == 3
+    keys = {"id", "rms_error_m", "rms_error_second_half_m", "final_error_m", "max_u_violation",
+            "solver_iterations_p50", "solver_iterations_p99", "solver_iterations_max",
+            "solve_time_p50_s", "solve_time_p99_s"}  # fmt: skip
+    assert all(set(u) >= keys for u in data["uavs"])
+    assert all(u["rms_error_second_half_m"] < 0.01 for u in data["uavs"])
+    assert "scenario paper" in out.stdout  # the table
+
+
+def test_every_subcommand_has_help():
+    parser = build_parser()
+    for cmd in ("sim", "up", "plant", "agent", "router", "record", "replay", "report", "recover"):
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args([cmd, "--help"])
+        assert exc.value.code == 0
