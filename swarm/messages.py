@@ -1,0 +1,631 @@
+"""Typed helpers around the protobuf wire schema (`swarm/proto/swarm.proto`).
+
+One schema serves the Zenoh wire and the MCAP files. Every top-level message carries a
+`Header` (schema version, message kind, run id, tick, integer-nanosecond stamp, UAV id).
+
+- `encode(msg)` validates and serialises; it raises `EncodeError` for a message we must not send.
+- `decode(cls, payload)` parses and validates; it raises exactly one error type, `DecodeError`,
+  for anything malformed: unparsable bytes, a missing header, the wrong message kind, an unknown
+  schema version, a non-finite float, an undefined enum value or a wrong-sized array.
+- `DropCounter` counts malformed messages per kind and tells the caller when to log (once per
+  kind), so a flood of garbage costs a counter increment, not a log line per message.
+- `pose_in_frame` / `frame_transform` build the `foxglove.*` pose messages that Rerun and
+  Foxglove display natively.
+
+Pure python: no zenoh, rerun or mcap import here (agents import this module).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections.abc import Iterable
+from typing import Any, Final, TypeVar
+
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from google.protobuf.descriptor import FieldDescriptor
+from google.protobuf.message import Message
+
+from swarm.keys import Topic
+from swarm.proto import swarm_pb2 as pb
+
+__all__ = [
+    "MESSAGE_CLASSES",
+    "SCHEMA_VERSION",
+    "SUPPORTED_SCHEMA_VERSIONS",
+    "UAV_MESSAGE_CLASSES",
+    "WORLD_FRAME",
+    "AgentState",
+    "Command",
+    "DecodeError",
+    "DropCounter",
+    "EncodeError",
+    "Envelope",
+    "FaultCounters",
+    "FaultRule",
+    "FrameTransform",
+    "Header",
+    "JoinReply",
+    "JoinRequest",
+    "Link",
+    "Measurement",
+    "Mode",
+    "MsgType",
+    "NetworkTrace",
+    "PlantState",
+    "Pose2D",
+    "PoseInFrame",
+    "Reference",
+    "Role",
+    "RunSummary",
+    "SolverStatus",
+    "Telemetry",
+    "Topology",
+    "TrackingError",
+    "UavSummary",
+    "UavTruth",
+    "class_of",
+    "decode",
+    "encode",
+    "example",
+    "frame_transform",
+    "make_header",
+    "message_class",
+    "msg_type_of",
+    "new",
+    "peek_header",
+    "pose_in_frame",
+    "try_decode",
+    "uav_frame_id",
+    "validate",
+    "yaw_to_quaternion",
+]
+
+# --- schema -------------------------------------------------------------------------------------
+
+SCHEMA_VERSION: Final = 1
+"""Version written by this code; bump on an incompatible change of swarm.proto."""
+
+SUPPORTED_SCHEMA_VERSIONS: Final = frozenset({1})
+"""Versions `decode` accepts."""
+
+# Re-exported so callers need not import the generated module.
+Header = pb.Header
+Envelope = pb.Envelope
+Pose2D = pb.Pose2D
+Measurement = pb.Measurement
+Command = pb.Command
+AgentState = pb.AgentState
+Reference = pb.Reference
+TrackingError = pb.TrackingError
+Telemetry = pb.Telemetry
+NetworkTrace = pb.NetworkTrace
+UavTruth = pb.UavTruth
+PlantState = pb.PlantState
+JoinRequest = pb.JoinRequest
+JoinReply = pb.JoinReply
+Link = pb.Link
+Topology = pb.Topology
+UavSummary = pb.UavSummary
+RunSummary = pb.RunSummary
+FaultRule = pb.FaultRule
+FaultCounters = pb.FaultCounters
+MsgType = pb.MsgType
+Mode = pb.Mode
+SolverStatus = pb.SolverStatus
+Role = pb.Role
+
+# Top-level (headed) message classes and the Header.msg_type each must carry.
+_MSG_TYPES: Final[dict[type[Message], int]] = {
+    Measurement: pb.MSG_TYPE_MEASUREMENT,
+    Command: pb.MSG_TYPE_COMMAND,
+    AgentState: pb.MSG_TYPE_AGENT_STATE,
+    Telemetry: pb.MSG_TYPE_TELEMETRY,
+    NetworkTrace: pb.MSG_TYPE_NETWORK_TRACE,
+    PlantState: pb.MSG_TYPE_PLANT_STATE,
+    JoinRequest: pb.MSG_TYPE_JOIN_REQUEST,
+    JoinReply: pb.MSG_TYPE_JOIN_REPLY,
+    Topology: pb.MSG_TYPE_TOPOLOGY,
+    RunSummary: pb.MSG_TYPE_RUN_SUMMARY,
+    FaultCounters: pb.MSG_TYPE_FAULT_COUNTERS,
+}
+
+_CLASSES_BY_TYPE: Final[dict[int, type[Message]]] = {v: k for k, v in _MSG_TYPES.items()}
+
+MESSAGE_CLASSES: Final[tuple[type[Message], ...]] = tuple(_MSG_TYPES)
+"""Every top-level message class, i.e. every class `encode`/`decode` accept."""
+
+UAV_MESSAGE_CLASSES: Final[frozenset[type[Message]]] = frozenset(
+    {Measurement, Command, AgentState, Telemetry, NetworkTrace}
+)
+"""Messages about one UAV: their `header.uav_id` must be non-zero."""
+
+_TOPIC_CLASSES: Final[dict[Topic, type[Message]]] = {
+    Topic.MEASUREMENT: Measurement,
+    Topic.COMMAND: Command,
+    Topic.STATE: AgentState,
+    Topic.TELEMETRY: Telemetry,
+    Topic.TRACE: NetworkTrace,
+    Topic.PLANT_STATE: PlantState,
+    Topic.TOPOLOGY: Topology,
+    Topic.SUMMARY: RunSummary,
+    Topic.FAULTS: FaultCounters,
+}
+
+
+def message_class(topic: Topic) -> type[Message] | None:
+    """The message class published on `topic` (see swarm.keys), or None for topics without a
+    single published type: the join queryable (JoinRequest in, JoinReply out) and liveliness."""
+    return _TOPIC_CLASSES.get(topic)
+
+
+# Repeated fields with a fixed length (message class -> field name -> length).
+_FIXED_LENGTHS: Final[dict[type[Message], dict[str, int]]] = {
+    Telemetry: {"u": 2, "u_c": 2, "d_hat": 2},
+}
+
+_FLOAT_CPP_TYPES: Final = frozenset({FieldDescriptor.CPPTYPE_DOUBLE, FieldDescriptor.CPPTYPE_FLOAT})
+
+M = TypeVar("M", bound=Message)
+
+
+# --- errors -------------------------------------------------------------------------------------
+
+
+class _MessageError(ValueError):
+    """Common base: `kind` is a short machine-readable reason, `msg_name` the expected class."""
+
+    def __init__(self, msg_name: str, kind: str, detail: str) -> None:
+        super().__init__(f"{msg_name}: {kind}: {detail}")
+        self.msg_name = msg_name
+        self.kind = kind
+        self.detail = detail
+
+
+class DecodeError(_MessageError):
+    """A payload could not be decoded into a valid message.
+
+    Attributes: `msg_name` (expected message class name, e.g. "Command"), `kind` (one of
+    "unparsable", "missing_header", "wrong_msg_type", "schema_version", "run_id",
+    "non_finite", "invalid_enum", "invalid_value") and `detail` (human-readable).
+    """
+
+
+class EncodeError(_MessageError):
+    """A message is not valid for sending (same `kind` values as `DecodeError`)."""
+
+
+# --- construction -------------------------------------------------------------------------------
+
+
+def msg_type_of(cls: type[Message]) -> int:
+    """The `Header.msg_type` value of a top-level message class (raises TypeError otherwise)."""
+    try:
+        return _MSG_TYPES[cls]
+    except KeyError:
+        raise TypeError(f"{cls.__name__} is not a top-level swarm message") from None
+
+
+def make_header(
+    cls: type[Message], *, run_id: str, tick: int, stamp_ns: int, uav_id: int = 0
+) -> pb.Header:
+    """A Header for a message of class `cls`, current schema version.
+
+    `tick`: simulation tick; `stamp_ns`: integer nanoseconds; `uav_id`: 0 = none.
+    """
+    return pb.Header(
+        schema_version=SCHEMA_VERSION,
+        msg_type=msg_type_of(cls),
+        run_id=run_id,
+        tick=tick,
+        stamp_ns=stamp_ns,
+        uav_id=uav_id,
+    )
+
+
+def new(
+    cls: type[M], run_id: str, tick: int, stamp_ns: int, uav_id: int = 0, /, **fields: Any
+) -> M:
+    """Construct a message of class `cls` with a filled header and the given fields.
+
+    The header arguments are positional-only so they never clash with message fields of the
+    same name (JoinReply has its own `uav_id` and `run_id`). Example:
+    `new(Command, "r1", tick, stamp_ns, 2, v_mps=1.0, omega_radps=0.1)`.
+    """
+    header = make_header(cls, run_id=run_id, tick=tick, stamp_ns=stamp_ns, uav_id=uav_id)
+    return cls(header=header, **fields)
+
+
+# --- validation ---------------------------------------------------------------------------------
+
+
+def _check_fields(msg: Message, path: str) -> tuple[str, str] | None:
+    """First problem (kind, detail) found in the set fields of `msg`, recursively, or None."""
+    for field, value in msg.ListFields():
+        name = f"{path}{field.name}"
+        if field.cpp_type in _FLOAT_CPP_TYPES:
+            values: Iterable[float] = value if field.is_repeated else (value,)
+            if not all(map(math.isfinite, values)):
+                return "non_finite", f"{name} holds a NaN or infinity"
+        elif field.cpp_type == FieldDescriptor.CPPTYPE_ENUM:
+            # proto3 enums are open: an undefined number parses fine and must be caught here.
+            defined = field.enum_type.values_by_number
+            values_e: Iterable[int] = value if field.is_repeated else (value,)
+            for v in values_e:
+                if v not in defined:
+                    return "invalid_enum", f"{name}={v} is not a {field.enum_type.name} value"
+        elif field.cpp_type == FieldDescriptor.CPPTYPE_MESSAGE:
+            subs: Iterable[Message] = value if field.is_repeated else (value,)
+            for i, sub in enumerate(subs):
+                sub_path = f"{name}[{i}]." if field.is_repeated else f"{name}."
+                problem = _check_fields(sub, sub_path)
+                if problem is not None:
+                    return problem
+    return None
+
+
+def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple[str, str] | None:
+    """First reason why `msg` is not a valid `expected` message, as (kind, detail), or None."""
+    if not msg.HasField("header"):
+        return "missing_header", "no header"
+    header: pb.Header = msg.header  # type: ignore[attr-defined]
+    if header.schema_version not in SUPPORTED_SCHEMA_VERSIONS:
+        return "schema_version", (
+            f"schema_version {header.schema_version} not in {sorted(SUPPORTED_SCHEMA_VERSIONS)}"
+        )
+    want = _MSG_TYPES[expected]
+    if header.msg_type != want:
+        return "wrong_msg_type", (
+            f"header.msg_type is {_msg_type_name(header.msg_type)}, expected {_msg_type_name(want)}"
+        )
+    if run_id is not None and header.run_id != run_id:
+        return "run_id", f"header.run_id {header.run_id!r} != {run_id!r}"
+    if expected in UAV_MESSAGE_CLASSES and header.uav_id == 0:
+        return "invalid_value", "header.uav_id is 0 on a per-UAV message"
+    problem = _check_fields(msg, "")
+    if problem is not None:
+        return problem
+    for name, length in _FIXED_LENGTHS.get(expected, {}).items():
+        n = len(getattr(msg, name))
+        if n != length:
+            return "invalid_value", f"{name} has {n} values, expected {length}"
+    if expected is NetworkTrace:
+        n = len(msg.values)  # type: ignore[attr-defined]
+        rows, cols = msg.n_iterations, msg.n_states  # type: ignore[attr-defined]
+        if n != rows * cols:
+            return "invalid_value", f"values has {n} entries, expected {rows}x{cols}"
+    return None
+
+
+def _msg_type_name(value: int) -> str:
+    return pb.MsgType.Name(value) if value in pb.MsgType.values() else str(value)
+
+
+def _peek_msg_type(data: bytes) -> int | None:
+    """Header.msg_type of any top-level payload, or None if even the header is unreadable."""
+    env = pb.Envelope()
+    try:
+        env.ParseFromString(data)
+    except Exception:
+        return None
+    return env.header.msg_type if env.HasField("header") else None
+
+
+def peek_header(payload: bytes | bytearray | memoryview) -> pb.Header:
+    """The header of any top-level payload, without knowing its type (e.g. to route it).
+
+    Raises DecodeError (msg_name "Envelope") if the payload has no readable header.
+    """
+    env = pb.Envelope()
+    try:
+        env.ParseFromString(bytes(payload))
+    except Exception as exc:
+        raise DecodeError("Envelope", "unparsable", f"{type(exc).__name__}: {exc}") from None
+    if not env.HasField("header"):
+        raise DecodeError("Envelope", "missing_header", "no header")
+    return env.header
+
+
+def class_of(msg_type: int) -> type[Message] | None:
+    """The top-level message class of a `Header.msg_type` value (None if undefined)."""
+    return _CLASSES_BY_TYPE.get(msg_type)
+
+
+def validate(msg: Message, *, run_id: str | None = None) -> None:
+    """Raise `EncodeError` unless `msg` is a valid top-level message (same rules as `decode`)."""
+    cls = type(msg)
+    if cls not in _MSG_TYPES:
+        raise TypeError(f"{cls.__name__} is not a top-level swarm message")
+    problem = _problem(msg, cls, run_id)
+    if problem is not None:
+        raise EncodeError(cls.__name__, *problem)
+
+
+# --- wire ---------------------------------------------------------------------------------------
+
+
+def encode(msg: Message, *, check: bool = True) -> bytes:
+    """Serialise a top-level message to protobuf bytes.
+
+    With `check` (default) the message is validated first and `EncodeError` is raised for a
+    message receivers would drop (e.g. a NaN, a missing header): failing at the sender points at
+    the bug, where a silent drop at every receiver would not.
+    """
+    if check:
+        validate(msg)
+    return msg.SerializeToString()
+
+
+def decode(
+    cls: type[M], payload: bytes | bytearray | memoryview, *, run_id: str | None = None
+) -> M:
+    """Parse and validate `payload` as a `cls` message.
+
+    `run_id`: if given, the header's run id must equal it.
+    Raises `DecodeError` (and nothing else) for any malformed payload; `TypeError` if `cls` is not
+    a top-level swarm message or `payload` is not bytes-like (programming errors, not bad data).
+    """
+    if cls not in _MSG_TYPES:
+        raise TypeError(f"{cls.__name__} is not a top-level swarm message")
+    if not isinstance(payload, bytes | bytearray | memoryview):
+        raise TypeError(f"payload must be bytes-like, not {type(payload).__name__}")
+    data = bytes(payload)
+    msg = cls()
+    try:
+        msg.ParseFromString(data)
+    except Exception as exc:  # protobuf raises DecodeError, but be total: bad bytes never escape
+        # Another kind of message often fails to parse as `cls`: say so when its header tells.
+        other = _peek_msg_type(data)
+        want = _MSG_TYPES[cls]
+        if other is not None and other != want:
+            detail = f"payload is a {_msg_type_name(other)}, expected {_msg_type_name(want)}"
+            raise DecodeError(cls.__name__, "wrong_msg_type", detail) from None
+        raise DecodeError(cls.__name__, "unparsable", f"{type(exc).__name__}: {exc}") from None
+    problem = _problem(msg, cls, run_id)
+    if problem is not None:
+        raise DecodeError(cls.__name__, *problem)
+    return msg
+
+
+class DropCounter:
+    """Thread-safe counts of malformed messages per kind.
+
+    `record(kind)` returns True the first time a kind is seen, so the caller logs once per kind:
+
+        try:
+            cmd = decode(Command, payload)
+        except DecodeError as err:
+            if drops.record(err):           # kind = err.msg_name, e.g. "Command"
+                log.warning("dropping malformed %s (further ones counted): %s", err.msg_name, err)
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: dict[str, int] = {}
+
+    def record(self, kind: str | DecodeError) -> bool:
+        """Count one malformed message of `kind` (a name, or a DecodeError: its `msg_name`).
+
+        Returns True if this is the first message of that kind.
+        """
+        key = kind.msg_name if isinstance(kind, DecodeError) else kind
+        with self._lock:
+            n = self._counts.get(key, 0)
+            self._counts[key] = n + 1
+        return n == 0
+
+    def count(self, kind: str) -> int:
+        """Messages dropped so far of `kind`."""
+        with self._lock:
+            return self._counts.get(kind, 0)
+
+    @property
+    def total(self) -> int:
+        """Messages dropped so far, all kinds."""
+        with self._lock:
+            return sum(self._counts.values())
+
+    def as_dict(self) -> dict[str, int]:
+        """Snapshot of the counts per kind."""
+        with self._lock:
+            return dict(self._counts)
+
+    def __repr__(self) -> str:
+        return f"DropCounter({self.as_dict()})"
+
+
+def try_decode(
+    cls: type[M],
+    payload: bytes | bytearray | memoryview,
+    drops: DropCounter,
+    *,
+    run_id: str | None = None,
+    log: logging.Logger | None = None,
+) -> M | None:
+    """`decode`, but a malformed payload is counted in `drops` and gives None.
+
+    The first malformed message of each kind is logged at WARNING on `log` (if given).
+    """
+    try:
+        return decode(cls, payload, run_id=run_id)
+    except DecodeError as err:
+        if drops.record(err) and log is not None:
+            log.warning("dropping malformed %s (further ones only counted): %s", cls.__name__, err)
+        return None
+
+
+def example(cls: type[M], *, run_id: str = "example", tick: int = 7, uav_id: int = 3) -> M:
+    """A valid message of class `cls` with every field set to a non-default value.
+
+    For tests, docs and benchmarks of code that moves messages around (`uav_id` is forced to 0
+    for messages not about one UAV).
+    """
+    uid = uav_id if cls in UAV_MESSAGE_CLASSES else 0
+    stamp_ns = 1_700_000_000_123_456_789
+    ref = Reference(x_m=1.5, y_m=-2.0, theta_rad=0.3, v_mps=1.0, omega_radps=0.05)
+    fields: dict[type[Message], dict[str, Any]] = {
+        Measurement: {"x_m": 1.25, "y_m": -0.5, "theta_rad": 0.75, "sim_time_s": 0.35},
+        Command: {"v_mps": 1.1, "omega_radps": -0.2},
+        AgentState: {
+            "x_m": 1.0,
+            "y_m": 2.0,
+            "theta_rad": -0.1,
+            "v_mps": 0.9,
+            "omega_radps": 0.01,
+            "predecessor_id": 2,
+            "mode": pb.MODE_DEAD_RECKONING,
+        },
+        Telemetry: {
+            "reference": ref,
+            "error": TrackingError(xe_m=0.01, ye_m=-0.02, thetae_rad=0.003),
+            "u": [1.0, 0.1],
+            "u_c": [0.98, 0.11],
+            "d_hat": [0.02, -0.01],
+            "solver_status": pb.SOLVER_STATUS_MAX_ITER,
+            "solver_iterations": 42,
+            "solver_residual": 1e-6,
+            "solve_time_ns": 120_000,
+            "step_time_ns": 250_000,
+            "mode": pb.MODE_NORMAL,
+            "staleness_ticks": 1,
+            "messages_dropped_malformed": 5,
+        },
+        NetworkTrace: {
+            "n_iterations": 3,
+            "n_states": 2,
+            "values": [0.0, 1.0, 0.5, 0.25, 0.1, -0.1],
+        },
+        PlantState: {
+            "uavs": [
+                UavTruth(
+                    uav_id=i,
+                    x_m=float(i),
+                    y_m=-float(i),
+                    theta_rad=0.1 * i,
+                    v_applied_mps=1.0,
+                    omega_applied_radps=0.02,
+                    d_v=0.01,
+                    d_omega=-0.003,
+                    command_missed=i == 2,
+                )
+                for i in (1, 2, 3)
+            ],
+            "sim_time_s": 0.35,
+        },
+        JoinRequest: {
+            "requested_id": 4,
+            "role": pb.ROLE_FOLLOWER,
+            "agent_name": "agent-4",
+            "pid": 4242,
+        },
+        JoinReply: {
+            "accepted": True,
+            "reason": "ok",
+            "uav_id": 4,
+            "role": pb.ROLE_FOLLOWER,
+            "predecessor_id": 3,
+            "spawn": Pose2D(x_m=-3.0, y_m=0.5, theta_rad=0.2),
+            "scenario_toml": 'name = "example"\n',
+            "run_id": run_id,
+        },
+        Topology: {
+            "links": [
+                Link(uav_id=1),
+                Link(uav_id=2, predecessor_id=1),
+                Link(uav_id=4, predecessor_id=2),
+            ],
+            "departed": [3],
+            "joined": [4],
+            "reason": "uav 3 left",
+        },
+        RunSummary: {
+            "scenario": "paper_circle",
+            "solver": "dnn",
+            "ticks": 400,
+            "wall_time_s": 12.5,
+            "min_separation_m": 0.8,
+            "uavs": [
+                UavSummary(
+                    uav_id=1,
+                    rms_error_m=0.05,
+                    rms_error_second_half_m=0.01,
+                    final_error_m=0.004,
+                    max_u_violation=0.0,
+                    solver_iterations_p50=30.0,
+                    solver_iterations_p99=80.0,
+                    solver_iterations_max=95,
+                    solve_time_p50_s=1e-4,
+                    solve_time_p99_s=4e-4,
+                )
+            ],
+            "command_misses": 2,
+            "departures": 1,
+        },
+        FaultCounters: {
+            "rules": [
+                FaultRule(
+                    rule="drop-state",
+                    key_expr="swarm/example/uav/*/state",
+                    dropped=10,
+                    delayed=2,
+                    duplicated=1,
+                    reordered=3,
+                    corrupted=4,
+                    partitioned=5,
+                )
+            ]
+        },
+    }
+    return new(cls, run_id, tick, stamp_ns, uid, **fields[cls])
+
+
+# --- foxglove poses -----------------------------------------------------------------------------
+
+WORLD_FRAME: Final = "world"
+"""Frame id of the world (the plant's inertial frame)."""
+
+
+def uav_frame_id(uav_id: int) -> str:
+    """Frame id of a UAV's body frame, e.g. "uav3"."""
+    return f"uav{uav_id}"
+
+
+def yaw_to_quaternion(theta_rad: float) -> tuple[float, float, float, float]:
+    """Quaternion (x, y, z, w) of a rotation by `theta_rad` about +z."""
+    half = 0.5 * theta_rad
+    return 0.0, 0.0, math.sin(half), math.cos(half)
+
+
+def pose_in_frame(
+    x_m: float, y_m: float, theta_rad: float, stamp_ns: int, frame_id: str = WORLD_FRAME
+) -> PoseInFrame:
+    """A `foxglove.PoseInFrame` for a planar pose (z = 0) in `frame_id`, stamped `stamp_ns`."""
+    msg = PoseInFrame(frame_id=frame_id)
+    msg.timestamp.FromNanoseconds(stamp_ns)
+    msg.pose.position.x = x_m
+    msg.pose.position.y = y_m
+    qx, qy, qz, qw = yaw_to_quaternion(theta_rad)
+    o = msg.pose.orientation
+    o.x, o.y, o.z, o.w = qx, qy, qz, qw
+    return msg
+
+
+def frame_transform(
+    x_m: float,
+    y_m: float,
+    theta_rad: float,
+    stamp_ns: int,
+    uav_id: int,
+    parent_frame_id: str = WORLD_FRAME,
+) -> FrameTransform:
+    """A `foxglove.FrameTransform` from `parent_frame_id` to the body frame `uav<uav_id>`."""
+    msg = FrameTransform(parent_frame_id=parent_frame_id, child_frame_id=uav_frame_id(uav_id))
+    msg.timestamp.FromNanoseconds(stamp_ns)
+    msg.translation.x = x_m
+    msg.translation.y = y_m
+    qx, qy, qz, qw = yaw_to_quaternion(theta_rad)
+    r = msg.rotation
+    r.x, r.y, r.z, r.w = qx, qy, qz, qw
+    return msg
