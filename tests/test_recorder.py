@@ -1,0 +1,106 @@
+"""`swarm record` in a lockstep loopback run: zero loss, metrics from the MCAP = the summary."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+
+import pytest
+from conftest import start, stop
+
+from swarm import messages as msg
+from swarm.recording import pose_topic, read_metadata, topic_counts
+from swarm.sim_outputs import load_recording, recompute_summary
+
+pytestmark = pytest.mark.zenoh
+
+RUN = "rec"
+TICKS = 400  # paper: 200 s at 0.5 s
+UAVS = (1, 2, 3)
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """Router, recorder, plant and 3 agents as subprocesses; the plant's SUMMARY, the
+    recorder's RECORDED report and the MCAP path."""
+    from conftest import free_port
+
+    out = tmp_path_factory.mktemp("rec")
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = start("router", "--listen", endpoint)
+    time.sleep(0.5)
+    rec = start("record", "--connect", endpoint, "--run-id", RUN, "--out", str(out))
+    try:
+        # The recorder prints its first line once subscribed; give the router a moment to
+        # propagate the subscription before anything is published.
+        assert rec.stdout.readline().startswith("swarm record: run rec")
+        time.sleep(0.5)
+        # A generous lockstep deadline: a loaded test machine must not turn into command misses.
+        plant = start(
+            "plant", "paper", "--connect", endpoint, "--run-id", RUN, "--deadline-ms", "30000"
+        )
+        roles = ["leader", "follower", "follower"]
+        agents = [
+            start("agent", "--role", r, "--connect", endpoint, "--run-id", RUN) for r in roles
+        ]
+        p_out, p_err = plant.communicate(timeout=120)
+        assert plant.returncode == 0, p_err[-3000:]
+        summary = json.loads(next(ln for ln in p_out.splitlines() if ln.startswith("SUMMARY "))[8:])
+        for a in agents:
+            a.communicate(timeout=30)
+            assert a.returncode == 0
+        rec.send_signal(signal.SIGTERM)
+        r_out, r_err = rec.communicate(timeout=15)
+        assert rec.returncode == 0, r_err[-3000:]
+        report = json.loads(next(ln for ln in r_out.splitlines() if ln.startswith("RECORDED "))[9:])
+    finally:
+        stop(rec)
+        stop(router)
+    return summary, report, out / f"{RUN}.mcap"
+
+
+def test_every_published_message_is_recorded(recorded):
+    summary, report, path = recorded
+    assert summary["ticks"] == TICKS and summary["command_misses"] == 0
+    counts = topic_counts(path)  # from the finalised file's statistics
+    rec = load_recording(path)
+    expected = {"/plant/state": TICKS, "/plant/summary": 1, "/plant/topology": 1}
+    for j, u in enumerate(UAVS):
+        for t in ("measurement", "command", "state"):
+            expected[f"/uav/{u}/{t}"] = TICKS
+        # An agent publishes Telemetry only for ticks it had a reference for; it says so in
+        # that tick's AgentState (MODE_SAFE). A follower can miss its predecessor's tick-0
+        # broadcast in lockstep (agent race, see the report), so count what it published.
+        safe = int((rec.state_mode[:, j] == msg.Mode.Value("MODE_SAFE")).sum())
+        assert safe <= 3, f"UAV {u}: {safe} ticks without a reference"
+        expected[f"/uav/{u}/telemetry"] = TICKS - safe
+    for topic, n in expected.items():
+        assert counts.get(topic) == n, (topic, counts.get(topic), n)
+    # derived foxglove poses: one per Measurement / AgentState
+    for u in UAVS:
+        assert counts[pose_topic(u)] == TICKS
+    assert counts["/tf"] == TICKS * len(UAVS)
+    assert report["dropped"] == {}
+    assert report["received"] == sum(expected.values())
+    assert report["per_topic"] == counts
+    # the file reads back message by message, too (not only its summary section)
+    assert {t: rec.counts[t] for t in expected} == expected
+    meta = read_metadata(path)["swarm"]
+    assert meta["run_id"] == RUN and meta["git_commit"] and meta["mcap"]
+
+
+def test_metrics_from_the_mcap_equal_the_plant_summary(recorded):
+    summary, _, path = recorded
+    rec = load_recording(path)
+    assert rec.uav_ids == list(UAVS) and rec.ticks == TICKS
+    got = recompute_summary(rec).to_dict()
+    assert got["ticks"] == summary["ticks"]
+    assert got["min_separation_m"] == summary["min_separation_m"]
+    assert got["uavs"] == summary["uavs"]  # exact: the same telemetry, the same functions
+
+
+def test_bad_run_id_is_a_usage_error(tmp_path):
+    proc = start("record", "--run-id", "no/slash", "--out", str(tmp_path))
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 2 and "invalid run id" in err
