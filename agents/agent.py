@@ -182,6 +182,8 @@ class Agent:
         if tag == "measurement":
             m = msg.try_decode(msg.Measurement, payload, self.drops, run_id=self.run_id, log=log)
             if m is not None and m.header.uav_id == self.uav_id:
+                if m.predecessor_id != self.pred_id:  # the plant's chain wins
+                    self._relink(m.predecessor_id, m.header.tick)
                 self.on_measurement(m)
         elif tag == "topology":
             t = msg.try_decode(msg.Topology, payload, self.drops, run_id=self.run_id, log=log)
@@ -221,11 +223,15 @@ def serve(args: argparse.Namespace) -> int:
         bus.subscribe_queue(keys.summary_key(run_id), inbox, "summary")
         reply = join(bus, run_id, args.role, args.id, name, args.join_timeout)
         agent = Agent(bus, run_id, reply, args.solver, inbox)
+        if bus.faults is not None:  # per-UAV random streams; sim time of partitions
+            bus.faults.bind(uav_id=agent.uav_id, dt_s=agent.dt)
         stop = agent.done
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())
         u = agent.uav_id
-        bus.declare(keys.state_key(run_id, u), keys.command_key(run_id, u), keys.telemetry_key(run_id, u))
+        bus.declare(
+            keys.state_key(run_id, u), keys.command_key(run_id, u), keys.telemetry_key(run_id, u)
+        )
         bus.subscribe_queue(keys.measurement_key(run_id, u), agent.inbox, "measurement")
         bus.watch_liveliness(keys.alive_wildcard(run_id), agent.on_plant_alive)
         bus.token(keys.alive_uav_key(run_id, u))

@@ -220,6 +220,9 @@ class Plant:
         with self.lock:  # initial poses follow the chain order, whoever joined first
             self.pending_add = [(u, spawn_pose(self.sc, i)) for i, u in enumerate(self.chain.order)]
         self._apply_membership()
+        # Followers that joined before their predecessor re-subscribe on this topology; give
+        # the new subscriptions time to reach the router before tick 0 (lockstep determinism).
+        time.sleep(0.2)
 
     def run(self) -> RunSummary:
         t_wall = time.perf_counter()
@@ -233,11 +236,13 @@ class Plant:
             self._apply_membership()
             t_tick = time.perf_counter()
             ids = list(self.world.uav_ids)
+            with self.lock:
+                preds = {u: self.chain.predecessor(u) for u in ids}
             self.truth.append({u: self.world.pose(u) for u in ids})
             for u in ids:
                 p = self.world.pose(u)
                 m = msg.new(
-            msg.Measurement, self.run_id, k, self._stamp_ns(), u, x_m=p[0], y_m=p[1], theta_rad=p[2], sim_time_s=k * self.dt,
+            msg.Measurement, self.run_id, k, self._stamp_ns(), u, predecessor_id=preds[u], x_m=p[0], y_m=p[1], theta_rad=p[2], sim_time_s=k * self.dt,
                 )  # fmt: skip
                 self.bus.put(keys.measurement_key(self.run_id, u), msg.encode(m))
             got = self._collect_commands(k, set(ids), t_start)
@@ -426,7 +431,9 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         plant.progress = args.progress
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: plant.stop.set())
-        bus.declare(keys.topology_key(run_id), keys.summary_key(run_id), keys.plant_state_key(run_id))
+        bus.declare(
+            keys.topology_key(run_id), keys.summary_key(run_id), keys.plant_state_key(run_id)
+        )
         bus.token(keys.alive_plant_key(run_id))
         bus.subscribe_queue(
             keys.uav_topic_wildcard(run_id, keys.Topic.COMMAND), plant.inbox, "command"

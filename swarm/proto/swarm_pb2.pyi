@@ -102,18 +102,20 @@ class Pose2D(_message.Message):
     def __init__(self, x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ...) -> None: ...
 
 class Measurement(_message.Message):
-    __slots__ = ("header", "x_m", "y_m", "theta_rad", "sim_time_s")
+    __slots__ = ("header", "x_m", "y_m", "theta_rad", "sim_time_s", "predecessor_id")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
     THETA_RAD_FIELD_NUMBER: _ClassVar[int]
     SIM_TIME_S_FIELD_NUMBER: _ClassVar[int]
+    PREDECESSOR_ID_FIELD_NUMBER: _ClassVar[int]
     header: Header
     x_m: float
     y_m: float
     theta_rad: float
     sim_time_s: float
-    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., sim_time_s: _Optional[float] = ...) -> None: ...
+    predecessor_id: int
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., sim_time_s: _Optional[float] = ..., predecessor_id: _Optional[int] = ...) -> None: ...
 
 class Command(_message.Message):
     __slots__ = ("header", "v_mps", "omega_radps")
