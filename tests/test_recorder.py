@@ -104,3 +104,11 @@ def test_bad_run_id_is_a_usage_error(tmp_path):
     proc = start("record", "--run-id", "no/slash", "--out", str(tmp_path))
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 2 and "invalid run id" in err
+
+
+def test_rerun_reads_every_uav_pose_from_the_recording(recorded, tmp_path):
+    from test_replay import assert_native_poses
+
+    _, _, path = recorded
+    rec = load_recording(path)
+    assert_native_poses(path, tmp_path / "native.rrd", rec.meas, rec.uav_ids)
