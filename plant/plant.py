@@ -420,7 +420,7 @@ def _finite(u):
 def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
     run_id = keys.validate_run_id(args.run_id)
     with Bus(
-        mode="client" if args.connect else "peer", connect=args.connect, listen=args.listen,
+        mode=args.mode, connect=args.connect, listen=args.listen,
         config_file=args.zenoh_config, faults=injector_from_args(args, sc, "plant"),
     ) as bus:  # fmt: skip
         plant = Plant(

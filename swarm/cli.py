@@ -81,6 +81,11 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
     p.add_argument(
+        "--mode", choices=("peer", "client"), default=_env("SWARM_ZENOH_MODE", "peer"),
+        help="Zenoh mode: peer (direct links, discovered through the router) or client (all "
+        "traffic through the router) [env SWARM_ZENOH_MODE, default peer]",
+    )  # fmt: skip
+    p.add_argument(
         "--run-id", default=_env("SWARM_RUN_ID", "default"),
         help="run id scoping every key expression [env SWARM_RUN_ID, default 'default']",
     )  # fmt: skip

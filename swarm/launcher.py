@@ -118,7 +118,7 @@ class Launcher:
         port = a.port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         self.router = self.spawn("router", swarm_cmd("router", "--listen", self.endpoint))
-        common = ["--connect", self.endpoint, "--run-id", self.run_id]
+        common = ["--connect", self.endpoint, "--run-id", self.run_id, "--listen", "tcp/127.0.0.1:0"]
         faults = [x for f in a.faults for x in ("--fault", f)]
         sets = [x for o in self.overrides for x in ("--set", o)]
         plant = ["plant", a.scenario, *sets, *common, "--progress", *faults]
