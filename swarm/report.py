@@ -145,11 +145,12 @@ def _fig_inputs_disturbance(rec: Recording, path: Path) -> Path:
     fig, axes = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
     _per_uav(axes[0], rec, rec.cmd[..., 0], rec.t_s, "v [m/s]")
     _per_uav(axes[1], rec, rec.cmd[..., 1], rec.t_s, "omega [rad/s]")
-    td = np.arange(rec.d.shape[0]) * rec.dt_s
+    d = rec.d[: rec.ticks]  # a sim's extra final PlantState has no disturbance
+    td = np.arange(d.shape[0]) * rec.dt_s
     for i, name in enumerate(("d_v [m/s]", "d_omega [rad/s]")):
         ax = axes[2 + i]
         for j in range(len(rec.uav_ids)):
-            (line,) = ax.plot(td, rec.d[:, j, i], lw=1, label=f"d {_label(rec, j)}")
+            (line,) = ax.plot(td, d[:, j, i], lw=1, label=f"d {_label(rec, j)}")
             ax.plot(rec.t_s, rec.d_hat[:, j, i], ":", lw=1.2, color=line.get_color(), label="d_hat")
         ax.set_ylabel(name)
         ax.grid(True, alpha=0.3)

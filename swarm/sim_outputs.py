@@ -17,19 +17,26 @@ No rerun or matplotlib import here.
 
 from __future__ import annotations
 
+import io
 import math
 import re
-from collections.abc import Iterator
+import struct
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Final
 
 import numpy as np
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.reader import make_reader
+from mcap.records import Chunk
 
 from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
 from swarm.metrics import RunSummary, UavMetrics, min_separation, uav_metrics
-from swarm.recording import McapRecorder, read_messages, read_metadata
+from swarm.recording import METADATA_NAME, McapRecorder, read_messages, read_metadata
 
 __all__ = [
     "Recording",
@@ -275,102 +282,174 @@ class Recording:
         return None
 
 
+_CLASSES_BY_NAME: Final = {cls.DESCRIPTOR.full_name: cls for cls in msg.MESSAGE_CLASSES}
+
+
+def _read_indexed(
+    path: Path,
+) -> tuple[dict[str, str], list[tuple[str, Any]], dict[str, int]] | None:
+    """Fast path for a finalised file: (metadata, [(topic, swarm message)], counts per topic)
+    from its summary section and chunk indexes, decoding only the swarm.* channels (the derived
+    foxglove poses are skipped). None if the file has no usable summary."""
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None or not summary.chunk_indexes or summary.statistics is None:
+                return None
+            meta: dict[str, str] = {}
+            for record in reader.iter_metadata():
+                if record.name == METADATA_NAME:
+                    meta = dict(record.metadata)
+            decoders: dict[int, tuple[str, Any]] = {}
+            for cid, channel in summary.channels.items():
+                schema = summary.schemas.get(channel.schema_id)
+                cls = _CLASSES_BY_NAME.get(schema.name) if schema is not None else None
+                if cls is not None and channel.message_encoding == "protobuf":
+                    decoders[cid] = (channel.topic, cls.FromString)
+            counts: dict[str, int] = {}
+            for cid, n in summary.statistics.channel_message_counts.items():
+                topic = summary.channels[cid].topic
+                counts[topic] = counts.get(topic, 0) + n
+            out: list[tuple[str, Any]] = []
+            for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                f.seek(index.chunk_start_offset)
+                opcode, length = struct.unpack("<BQ", f.read(9))
+                if opcode != Opcode.CHUNK:
+                    return None
+                chunk = Chunk.read(ReadDataStream(io.BytesIO(f.read(length))))
+                data = _decompress(chunk)
+                pos, end = 0, len(data)
+                while pos < end:
+                    op, ln = struct.unpack_from("<BQ", data, pos)
+                    pos += 9
+                    if op == Opcode.MESSAGE:
+                        (cid,) = struct.unpack_from("<H", data, pos)
+                        dec = decoders.get(cid)
+                        if dec is not None:
+                            out.append((dec[0], dec[1](data[pos + 22 : pos + ln])))
+                    pos += ln
+    except Exception:
+        return None
+    return meta, out, counts
+
+
+def _decompress(chunk: Chunk) -> bytes:
+    if chunk.compression == "zstd":
+        import zstandard
+
+        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    if chunk.compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression:
+        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    return bytes(chunk.data)
+
+
+def _fill(rows: list[tuple], col: dict[int, int], shape: tuple[int, int]) -> np.ndarray | None:
+    """rows (tick, uav id, v1, v2, ...) -> array (K, N, len - 2), NaN where no row."""
+    if not rows:
+        return None
+    a = np.asarray(rows, dtype=float)
+    ticks = a[:, 0].astype(np.int64)
+    cols = np.fromiter((col[int(u)] for u in a[:, 1]), dtype=np.int64, count=len(a))
+    out = np.full((*shape, a.shape[1] - 2), np.nan)
+    out[ticks, cols] = a[:, 2:]
+    return out
+
+
 def load_recording(path: str | Path) -> Recording:
     """Read an MCAP recording into a `Recording` (see there)."""
     path = Path(path)
-    meta = read_metadata(path).get("swarm", {})
-    per_uav: dict[str, list] = {"meas": [], "tel": [], "cmd": [], "state": []}
-    plant: list[msg.PlantState] = []
+    fast = _read_indexed(path)
+    if fast is None:  # truncated (no summary section): sequential scan of what is readable
+        meta = read_metadata(path).get("swarm", {})
+        messages: Iterable[tuple[str, Any]] = ((t, m) for t, _, m in read_messages(path))
+        counts: dict[str, int] | None = {}
+    else:
+        meta, messages, counts = fast
+    meas_rows: list[tuple] = []
+    state_rows: list[tuple] = []
+    cmd_rows: list[tuple] = []
+    tel_rows: list[tuple] = []
+    plant_rows: list[tuple] = []
     traces: list[msg.NetworkTrace] = []
     summary = None
     topologies: list[msg.Topology] = []
-    counts: dict[str, int] = {}
-    for topic, _, m in read_messages(path):
-        counts[topic] = counts.get(topic, 0) + 1
-        if isinstance(m, msg.Measurement):
-            per_uav["meas"].append(m)
-        elif isinstance(m, msg.Telemetry):
-            per_uav["tel"].append(m)
-        elif isinstance(m, msg.Command):
-            per_uav["cmd"].append(m)
-        elif isinstance(m, msg.AgentState):
-            per_uav["state"].append(m)
-        elif isinstance(m, msg.PlantState):
-            plant.append(m)
-        elif isinstance(m, msg.NetworkTrace):
+    run_id = meta.get("run_id", "")
+    dt = 0.0
+    scanned = fast is None
+    for topic, m in messages:
+        if scanned:
+            counts[topic] = counts.get(topic, 0) + 1
+        kind = type(m)
+        if kind is msg.Measurement:
+            h = m.header
+            meas_rows.append((h.tick, h.uav_id, m.x_m, m.y_m, m.theta_rad))
+            if not dt and h.tick > 0:
+                dt = m.sim_time_s / h.tick
+        elif kind is msg.Telemetry:
+            h, r, e = m.header, m.reference, m.error
+            tel_rows.append((
+                h.tick, h.uav_id, r.x_m, r.y_m, r.theta_rad, r.v_mps, r.omega_radps,
+                e.xe_m, e.ye_m, e.thetae_rad, *m.u, *m.u_c, *m.d_hat, m.solver_status,
+                m.solver_iterations, m.solver_residual, m.solve_time_ns, m.step_time_ns, m.mode,
+            ))  # fmt: skip
+        elif kind is msg.Command:
+            cmd_rows.append((m.header.tick, m.header.uav_id, m.v_mps, m.omega_radps))
+        elif kind is msg.AgentState:
+            h = m.header
+            state_rows.append((
+                h.tick, h.uav_id, m.x_m, m.y_m, m.theta_rad, m.v_mps, m.omega_radps, m.mode,
+            ))  # fmt: skip
+        elif kind is msg.PlantState:
+            k = m.header.tick
+            if not dt and k > 0:
+                dt = m.sim_time_s / k
+            for t in m.uavs:
+                plant_rows.append((
+                    k, t.uav_id, t.x_m, t.y_m, t.theta_rad, t.v_applied_mps,
+                    t.omega_applied_radps, t.d_v, t.d_omega,
+                ))  # fmt: skip
+        elif kind is msg.NetworkTrace:
             traces.append(m)
-        elif isinstance(m, msg.RunSummary):
+        elif kind is msg.RunSummary:
             summary = m
-        elif isinstance(m, msg.Topology):
+        elif kind is msg.Topology:
             topologies.append(m)
-    ids: set[int] = {m.header.uav_id for lst in per_uav.values() for m in lst}
-    ids |= {t.uav_id for p in plant for t in p.uavs}
-    uav_ids = sorted(ids)
+        else:
+            continue
+        if not run_id:
+            run_id = m.header.run_id
+    per_uav = (meas_rows, state_rows, cmd_rows, tel_rows)
+    uav_ids = sorted({int(r[1]) for rows in (*per_uav, plant_rows) for r in rows})
     col = {u: j for j, u in enumerate(uav_ids)}
     n = len(uav_ids)
-    ticks = [m.header.tick for lst in per_uav.values() for m in lst]
-    k_total = max(ticks) + 1 if ticks else (max((p.header.tick for p in plant), default=-1) + 1)
-    kp = max(k_total, max((p.header.tick for p in plant), default=-1) + 1)
-    run_id = meta.get("run_id", "")
-    if not run_id:
-        for lst in (*per_uav.values(), plant):
-            if lst:
-                run_id = lst[0].header.run_id
-                break
+    k_total = max((r[0] for rows in per_uav for r in rows), default=-1) + 1
+    k_plant = max((r[0] for r in plant_rows), default=-1) + 1
+    if not k_total:
+        k_total = k_plant
+    kp = max(k_total, k_plant)
 
-    def nan(*shape: int) -> np.ndarray:
-        return np.full(shape, np.nan)
+    def get(rows: list[tuple], shape: tuple[int, int], width: int) -> np.ndarray:
+        out = _fill(rows, col, shape)
+        return np.full((*shape, width), np.nan) if out is None else out
 
-    meas, state, cmd = nan(k_total, n, 3), nan(k_total, n, 5), nan(k_total, n, 2)
-    state_mode = nan(k_total, n)
-    dt = 0.0
-    for m in per_uav["meas"]:
-        meas[m.header.tick, col[m.header.uav_id]] = (m.x_m, m.y_m, m.theta_rad)
-        if not dt and m.header.tick > 0:
-            dt = m.sim_time_s / m.header.tick
-    for m in per_uav["state"]:
-        state[m.header.tick, col[m.header.uav_id]] = (
-            m.x_m, m.y_m, m.theta_rad, m.v_mps, m.omega_radps,
-        )  # fmt: skip
-        state_mode[m.header.tick, col[m.header.uav_id]] = m.mode
-    for m in per_uav["cmd"]:
-        cmd[m.header.tick, col[m.header.uav_id]] = (m.v_mps, m.omega_radps)
-    ref, err = nan(k_total, n, 5), nan(k_total, n, 3)
-    u, u_c, d_hat = nan(k_total, n, 2), nan(k_total, n, 2), nan(k_total, n, 2)
-    scal = {
-        k: nan(k_total, n) for k in ("status", "iterations", "residual", "solve", "step", "mode")
-    }
-    has_tel = np.zeros((k_total, n), dtype=bool)
-    for t in per_uav["tel"]:
-        k, j = t.header.tick, col[t.header.uav_id]
-        r = t.reference
-        ref[k, j] = (r.x_m, r.y_m, r.theta_rad, r.v_mps, r.omega_radps)
-        err[k, j] = (t.error.xe_m, t.error.ye_m, t.error.thetae_rad)
-        u[k, j], u_c[k, j], d_hat[k, j] = t.u, t.u_c, t.d_hat
-        scal["status"][k, j] = t.solver_status
-        scal["iterations"][k, j] = t.solver_iterations
-        scal["residual"][k, j] = t.solver_residual
-        scal["solve"][k, j] = t.solve_time_ns * 1e-9
-        scal["step"][k, j] = t.step_time_ns * 1e-9
-        scal["mode"][k, j] = t.mode
-        has_tel[k, j] = True
-    pose, applied, d = nan(kp, n, 3), nan(kp, n, 2), nan(kp, n, 2)
-    for p in plant:
-        k = p.header.tick
-        if not dt and k > 0:
-            dt = p.sim_time_s / k
-        for tr in p.uavs:
-            j = col[tr.uav_id]
-            pose[k, j] = (tr.x_m, tr.y_m, tr.theta_rad)
-            applied[k, j] = (tr.v_applied_mps, tr.omega_applied_radps)
-            d[k, j] = (tr.d_v, tr.d_omega)
+    meas = get(meas_rows, (k_total, n), 3)
+    st = get(state_rows, (k_total, n), 6)
+    cmd = get(cmd_rows, (k_total, n), 2)
+    tel = get(tel_rows, (k_total, n), 20)
+    pl = get(plant_rows, (kp, n), 7)
     rec = Recording(
         path=path, run_id=run_id, metadata=meta, uav_ids=uav_ids, dt_s=dt,
-        t_s=np.arange(k_total) * dt, meas=meas, pose=pose, applied=applied, d=d, ref=ref,
-        err=err, u=u, u_c=u_c, d_hat=d_hat, cmd=cmd, state=state,
-        state_mode=state_mode, status=scal["status"],
-        iterations=scal["iterations"], residual=scal["residual"], solve_time_s=scal["solve"],
-        step_time_s=scal["step"], mode=scal["mode"], has_tel=has_tel, summary=summary,
+        t_s=np.arange(k_total) * dt, meas=meas, pose=pl[..., 0:3], applied=pl[..., 3:5],
+        d=pl[..., 5:7], ref=tel[..., 0:5], err=tel[..., 5:8], u=tel[..., 8:10],
+        u_c=tel[..., 10:12], d_hat=tel[..., 12:14], cmd=cmd, state=st[..., 0:5],
+        state_mode=st[..., 5], status=tel[..., 14], iterations=tel[..., 15],
+        residual=tel[..., 16], solve_time_s=tel[..., 17] * 1e-9, step_time_s=tel[..., 18] * 1e-9,
+        mode=tel[..., 19], has_tel=~np.isnan(tel[..., 14]), summary=summary,
         topologies=topologies, counts=counts,
     )  # fmt: skip
     if traces:

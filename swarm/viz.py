@@ -160,9 +160,7 @@ def log_recording(rec) -> None:
             _series(f"/errors/{name}/uav{uid}", ticks, dt, e[:, i])
         for i, name in enumerate(("v", "omega")):
             _series(f"/inputs/{name}/uav{uid}", ticks, dt, rec.cmd[:, j, i])
-            _series(
-                f"/disturbance/{name}/uav{uid}/d", np.arange(rec.d.shape[0]), dt, rec.d[:, j, i]
-            )
+            _series(f"/disturbance/{name}/uav{uid}/d", ticks, dt, rec.d[:k, j, i])
             _series(f"/disturbance/{name}/uav{uid}/d_hat", ticks, dt, rec.d_hat[:, j, i])
         _series(f"/solver/iterations/uav{uid}", ticks, dt, rec.iterations[:, j])
         _series(f"/solver/residual/uav{uid}", ticks, dt, rec.residual[:, j])
@@ -187,21 +185,40 @@ def _chain(rec) -> list[tuple[int, int]]:
     return [(ids[i], ids[i - 1]) for i in range(1, len(ids))]
 
 
+def _as_path(links: list[tuple[int, int]]) -> list[int] | None:
+    """Column order head -> tail if the (follower, predecessor) links form one chain."""
+    succ = {pred: fol for fol, pred in links}
+    if len(succ) != len(links):
+        return None
+    heads = set(succ) - {fol for fol, _ in links}
+    if len(heads) != 1:
+        return None
+    order = [heads.pop()]
+    while order[-1] in succ and len(order) <= len(links):
+        order.append(succ[order[-1]])
+    return order if len(order) == len(links) + 1 else None
+
+
 def _log_links(rec, pose: np.ndarray, dt: float) -> None:
     col = {u: j for j, u in enumerate(rec.uav_ids)}
     links = [(col[a], col[b]) for a, b in _chain(rec) if a in col and b in col]
     if not links:
         return
-    a, b = np.array(links).T
-    strips = np.stack([pose[:, a, :2], pose[:, b, :2]], axis=2)  # (K, L, 2 points, 2)
+    path = _as_path(links)
+    if path is not None:  # a chain: one strip through every UAV per tick (cheap to convert)
+        strips = pose[:, path, :2][:, None]  # (K, 1, N points, 2)
+    else:
+        a, b = np.array(links).T
+        strips = np.stack([pose[:, a, :2], pose[:, b, :2]], axis=2)  # (K, L, 2 points, 2)
     ok = np.isfinite(strips).all(axis=(1, 2, 3))
     if not ok.any():
         return
     tk = np.arange(pose.shape[0])[ok]
-    flat = strips[ok].reshape(-1, 2, 2)
+    per_row = strips.shape[1]
+    flat = strips[ok].reshape(-1, strips.shape[2], 2)
     rr.send_columns(
         "/map/links", indexes=_times(tk, dt),
-        columns=rr.LineStrips2D.columns(strips=list(flat)).partition([len(links)] * len(tk)),
+        columns=rr.LineStrips2D.columns(strips=list(flat)).partition([per_row] * len(tk)),
     )  # fmt: skip
     rr.log(
         "/map/links",

@@ -135,8 +135,11 @@ def test_replay_save_writes_a_verified_rrd_with_the_swarm_view(sim_mcap, tmp_pat
             np.testing.assert_allclose(got, values, rtol=1e-9, atol=1e-12, err_msg=entity)
     strips = rrd_columns(rrd, "LineStrips2D:strips")
     assert "/map/reference" in strips and "/map/uav1/path" in strips
-    assert len(strips["/map/links"]) == k + 1  # every pose row, N - 1 links each
-    assert all(len(row) == len(res.uav_ids) - 1 for row in strips["/map/links"])
+    # formation links: per pose row one strip through the chain, leader to tail
+    assert len(strips["/map/links"]) == k + 1
+    for row, xy in zip(strips["/map/links"], res.pose[..., :2], strict=True):
+        assert len(row) == 1
+        np.testing.assert_allclose(np.array(row[0]), xy, atol=1e-3, rtol=1e-6)
     if res.trace is not None:
         assert len(scalars["/network/state0"]) == len(res.trace)
 

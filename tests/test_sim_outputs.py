@@ -77,3 +77,20 @@ def test_cli_sim_writes_the_mcap(tmp_path):
     )
     rec = load_recording(tmp_path / "sim-paper.mcap")
     assert rec.ticks == 20 and rec.summary is not None and rec.summary.ticks == 20
+
+
+def test_a_truncated_recording_loads_its_readable_prefix(paper, tmp_path):
+    """No footer/summary (a killed recorder): the sequential scan gives the same values."""
+    res, paths = paper
+    data = paths[1].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    rec = load_recording(cut)
+    k = rec.ticks
+    assert 0 < k < len(res.t_s)
+    assert rec.uav_ids == res.uav_ids and rec.metadata["scenario"] == "paper"
+    ok = rec.has_tel.all(axis=1)
+    assert ok[: k - 1].all()  # at most the last tick is incomplete
+    np.testing.assert_array_equal(rec.err[ok], res.err[:k][ok])
+    np.testing.assert_array_equal(rec.meas[: k - 1], res.pose[: k - 1])
+    assert rec.counts["/uav/1/telemetry"] in (k - 1, k)
