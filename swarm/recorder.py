@@ -149,6 +149,8 @@ def main(args: argparse.Namespace) -> int:
                 print(f"swarm record: error: {exc}", file=sys.stderr)
                 return 2
             stats = rec.stats
+            if recorder.live is not None:
+                recorder.live.close()
     finally:
         for s, h in previous.items():
             signal.signal(s, h)

@@ -230,10 +230,14 @@ def _log_links(rec, pose: np.ndarray, dt: float) -> None:
 class LiveViz:
     """Logs messages as they arrive (the recorder's `--viewer` / `--rerun-url`)."""
 
-    def __init__(self, run_id: str, *, spawn: bool = False, url: str | None = None) -> None:
+    def __init__(
+        self, run_id: str, *, spawn: bool = False, url: str | None = None, save: str | None = None
+    ) -> None:
         self.stream = rr.RecordingStream(APP_ID, recording_id=run_id)
         bp = blueprint()
-        if url:
+        if save:
+            self.stream.save(save, default_blueprint=bp)
+        elif url:
             self.stream.connect_grpc(url, default_blueprint=bp)
         elif spawn:
             self.stream.spawn(default_blueprint=bp)
@@ -290,3 +294,8 @@ class LiveViz:
             for t in m.uavs:
                 s.log(f"/disturbance/v/uav{t.uav_id}/d", rr.Scalars(t.d_v))
                 s.log(f"/disturbance/omega/uav{t.uav_id}/d", rr.Scalars(t.d_omega))
+
+    def close(self) -> None:
+        """Flush and disconnect (closes a saved file)."""
+        self.stream.flush()
+        self.stream.disconnect()

@@ -112,3 +112,46 @@ def test_rerun_reads_every_uav_pose_from_the_recording(recorded, tmp_path):
     _, _, path = recorded
     rec = load_recording(path)
     assert_native_poses(path, tmp_path / "native.rrd", rec.meas, rec.uav_ids)
+
+
+def test_recorder_keeps_up_with_50_uavs_at_10_hz(router, tmp_path):
+    """Real-time load of 50 UAVs at 10 Hz (4 messages per UAV and tick + the plant state,
+    ~2000 messages/s) for 5 s: every message is recorded."""
+    from swarm import keys
+    from swarm.transport import Bus
+
+    run, n, ticks, hz = "load50", 50, 50, 10.0
+    rec = start("record", "--connect", router, "--run-id", run, "--out", str(tmp_path))
+    try:
+        assert rec.stdout.readline().startswith("swarm record:")
+        time.sleep(0.5)
+        per_uav = {
+            keys.measurement_key: msg.Measurement,
+            keys.state_key: msg.AgentState,
+            keys.command_key: msg.Command,
+            keys.telemetry_key: msg.Telemetry,
+        }
+        with Bus(connect=[router]) as bus:
+            plan = [(f(run, u), cls, u) for u in range(1, n + 1) for f, cls in per_uav.items()]
+            plan.append((keys.plant_state_key(run), msg.PlantState, 0))
+            bus.declare(*(k for k, _, _ in plan))
+            time.sleep(0.3)
+            t0 = time.monotonic()
+            for k in range(ticks):
+                for key, cls, u in plan:
+                    bus.put(key, msg.encode(msg.example(cls, run_id=run, tick=k, uav_id=u or 1)))
+                time.sleep(max(0.0, t0 + (k + 1) / hz - time.monotonic()))
+            late = time.monotonic() - t0 - ticks / hz
+            time.sleep(1.0)
+        rec.send_signal(signal.SIGTERM)
+        out, err = rec.communicate(timeout=30)
+        assert rec.returncode == 0, err[-3000:]
+    finally:
+        stop(rec)
+    assert late < 0.5, f"the publisher itself fell behind by {late:.2f} s"
+    counts = topic_counts(tmp_path / f"{run}.mcap")
+    for key, _, _ in plan:
+        topic = keys.mcap_topic(keys.parse_key(key))
+        assert counts.get(topic) == ticks, (topic, counts.get(topic))
+    report = json.loads(next(ln for ln in out.splitlines() if ln.startswith("RECORDED "))[9:])
+    assert report["received"] == ticks * len(plan) and report["dropped"] == {}

@@ -154,3 +154,26 @@ def test_loaded_recording_matches_what_replay_logs(sim_mcap):
     res, path = sim_mcap
     rec = load_recording(path)
     assert rec.uav_ids == res.uav_ids and rec.pose.shape == res.pose.shape
+
+
+def test_live_view_logs_every_message_kind(sim_mcap, tmp_path):
+    """The recorder's live stream (`swarm record --viewer`), saved to a file instead."""
+    from swarm.sim_outputs import sim_messages
+    from swarm.viz import LiveViz
+
+    res, _ = sim_mcap
+    rrd = tmp_path / "live.rrd"
+    live = LiveViz("live", save=str(rrd))
+    for topic, m in sim_messages(res, "live"):
+        if m.header.tick < 20:
+            live.log_message(topic, m)
+    live.close()
+    rrd_verify(rrd)
+    points = rrd_columns(rrd, "Points2D:positions")
+    scalars = rrd_columns(rrd, "Scalars:scalars")
+    for j, u in enumerate(res.uav_ids):
+        got = np.array([row[0] for row in points[f"/map/uav{u}/pose"]])
+        np.testing.assert_allclose(got, res.pose[:20, j, :2], atol=1e-3, rtol=1e-6)
+        assert len(scalars[f"/errors/xe/uav{u}"]) == 20
+        assert len(scalars[f"/inputs/v/uav{u}"]) == 20
+        assert len(scalars[f"/disturbance/v/uav{u}/d"]) == 20
