@@ -114,35 +114,54 @@ def test_rerun_reads_every_uav_pose_from_the_recording(recorded, tmp_path):
     assert_native_poses(path, tmp_path / "native.rrd", rec.meas, rec.uav_ids)
 
 
+def _load_plan(run: str, n: int) -> list[tuple[str, type, int]]:
+    """(key, class, uav id) of one tick of n UAVs: 4 messages per UAV and the plant state."""
+    from swarm import keys
+
+    per_uav = {
+        keys.measurement_key: msg.Measurement,
+        keys.state_key: msg.AgentState,
+        keys.command_key: msg.Command,
+        keys.telemetry_key: msg.Telemetry,
+    }
+    plan = [(f(run, u), cls, u) for u in range(1, n + 1) for f, cls in per_uav.items()]
+    plan.append((keys.plant_state_key(run), msg.PlantState, 0))
+    return plan
+
+
+def _publish(router: str, run: str, plan, ticks: int, hz: float) -> float:
+    """Publish `ticks` ticks of `plan` at `hz`; returns how late the publisher finished [s]."""
+    from swarm.transport import Bus
+
+    with Bus(connect=[router]) as bus:
+        bus.declare(*(k for k, _, _ in plan))
+        time.sleep(0.3)
+        t0 = time.monotonic()
+        for k in range(ticks):
+            for key, cls, u in plan:
+                bus.put(key, msg.encode(msg.example(cls, run_id=run, tick=k, uav_id=u or 1)))
+            time.sleep(max(0.0, t0 + (k + 1) / hz - time.monotonic()))
+        late = time.monotonic() - t0 - ticks / hz
+        time.sleep(1.0)
+    return late
+
+
+def _topic_of(key: str) -> str:
+    from swarm import keys
+
+    return keys.mcap_topic(keys.parse_key(key))
+
+
 def test_recorder_keeps_up_with_50_uavs_at_10_hz(router, tmp_path):
     """Real-time load of 50 UAVs at 10 Hz (4 messages per UAV and tick + the plant state,
     ~2000 messages/s) for 5 s: every message is recorded."""
-    from swarm import keys
-    from swarm.transport import Bus
-
-    run, n, ticks, hz = "load50", 50, 50, 10.0
+    run, ticks = "load50", 50
+    plan = _load_plan(run, 50)
     rec = start("record", "--connect", router, "--run-id", run, "--out", str(tmp_path))
     try:
         assert rec.stdout.readline().startswith("swarm record:")
         time.sleep(0.5)
-        per_uav = {
-            keys.measurement_key: msg.Measurement,
-            keys.state_key: msg.AgentState,
-            keys.command_key: msg.Command,
-            keys.telemetry_key: msg.Telemetry,
-        }
-        with Bus(connect=[router]) as bus:
-            plan = [(f(run, u), cls, u) for u in range(1, n + 1) for f, cls in per_uav.items()]
-            plan.append((keys.plant_state_key(run), msg.PlantState, 0))
-            bus.declare(*(k for k, _, _ in plan))
-            time.sleep(0.3)
-            t0 = time.monotonic()
-            for k in range(ticks):
-                for key, cls, u in plan:
-                    bus.put(key, msg.encode(msg.example(cls, run_id=run, tick=k, uav_id=u or 1)))
-                time.sleep(max(0.0, t0 + (k + 1) / hz - time.monotonic()))
-            late = time.monotonic() - t0 - ticks / hz
-            time.sleep(1.0)
+        late = _publish(router, run, plan, ticks, 10.0)
         rec.send_signal(signal.SIGTERM)
         out, err = rec.communicate(timeout=30)
         assert rec.returncode == 0, err[-3000:]
@@ -151,7 +170,31 @@ def test_recorder_keeps_up_with_50_uavs_at_10_hz(router, tmp_path):
     assert late < 0.5, f"the publisher itself fell behind by {late:.2f} s"
     counts = topic_counts(tmp_path / f"{run}.mcap")
     for key, _, _ in plan:
-        topic = keys.mcap_topic(keys.parse_key(key))
-        assert counts.get(topic) == ticks, (topic, counts.get(topic))
+        assert counts.get(_topic_of(key)) == ticks, (key, counts.get(_topic_of(key)))
     report = json.loads(next(ln for ln in out.splitlines() if ln.startswith("RECORDED "))[9:])
     assert report["received"] == ticks * len(plan) and report["dropped"] == {}
+
+
+def test_sigkilled_recorder_is_recovered_by_swarm_recover(router, tmp_path):
+    """SIGKILL after a quiet second: the idle flush put every message in a complete chunk, so
+    `swarm recover` restores all of them into a finalised file."""
+    run, ticks = "killed", 20
+    plan = _load_plan(run, 10)
+    rec = start("record", "--connect", router, "--run-id", run, "--out", str(tmp_path))
+    try:
+        assert rec.stdout.readline().startswith("swarm record:")
+        time.sleep(0.5)
+        _publish(router, run, plan, ticks, 20.0)  # ends with 1 s of quiet (> flush interval)
+        rec.send_signal(signal.SIGKILL)
+        rec.wait(timeout=10)
+    finally:
+        stop(rec)
+    src, dst = tmp_path / f"{run}.mcap", tmp_path / "fixed.mcap"
+    fix = start("recover", str(src), "--out", str(dst))
+    out, err = fix.communicate(timeout=60)
+    assert fix.returncode == 0, err
+    assert "lost" in out  # the source had no footer
+    counts = topic_counts(dst)  # from the recovered file's own summary
+    for key, _, _ in plan:
+        assert counts.get(_topic_of(key)) == ticks, (key, counts.get(_topic_of(key)))
+    assert load_recording(dst).ticks == ticks
