@@ -24,7 +24,8 @@ from swarm import keys
 from swarm import messages as msg
 from swarm.controller import Controller
 from swarm.faults import injector_from_args
-from swarm.formation import PredecessorBuffer
+from swarm.formation import BufferedReference, PredecessorBuffer
+from swarm.model import unicycle_exact, wrap_angle
 from swarm.proto import swarm_pb2 as pb
 from swarm.trajectories import trajectory_of
 from swarm.transport import Bus, TransportError, drain
@@ -39,6 +40,52 @@ PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
 
 class JoinFailed(RuntimeError):
     pass
+
+
+def applied_speeds(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, float]:
+    """(v, omega) of the unicycle arc from pose ``a`` to pose ``b`` in ``dt_s`` (eq 1 inverted)."""
+    dth = float(wrap_angle(b[2] - a[2]))
+    chord = float(np.hypot(b[0] - a[0], b[1] - a[1]))
+    arc = chord if abs(dth) < 1e-9 else chord * dth / (2.0 * np.sin(dth / 2.0))
+    return arc / dt_s, dth / dt_s
+
+
+class BridgingBuffer(PredecessorBuffer):
+    """The predecessor buffer, bridging a lost state better than plain dead reckoning.
+
+    The follower lags its predecessor by D ticks, so when the state of tick j = k - D is lost
+    the states of j + 1 .. k - 1 have usually arrived: the pose is interpolated on the
+    unicycle arc through the nearest received states before and after j, and the speeds
+    linearly. With nothing after j, it is dead-reckoned from the last state with its commanded
+    speeds corrected by the disturbance seen over the tick before (applied minus commanded).
+    Plain dead reckoning lets the disturbance observer mistake the prediction error for a
+    disturbance and amplify it down the chain (measured under 30 % loss: see tests/test_faults).
+    """
+
+    def reference(self, k: int) -> BufferedReference | None:
+        st, j = self._states, self.wanted_tick(k)
+        before = [t for t in st if t < j]
+        if not st or j in st or not before:
+            return super().reference(k)
+        j0 = max(before)
+        a, dt = st[j0], self.dt_s
+        after = [t for t in st if t > j]
+        if after:
+            j1 = min(after)
+            b = st[j1]
+            v, w = applied_speeds(a, b, (j1 - j0) * dt)
+            pose = unicycle_exact(a[:3], v, w, (j - j0) * dt)
+            f = (j - j0) / (j1 - j0)
+            vw = (1.0 - f) * a[3:5] + f * b[3:5]
+        else:
+            v, w = float(a[3]), float(a[4])
+            if j0 - 1 in st:
+                prev = st[j0 - 1]
+                va, wa = applied_speeds(prev, a, dt)
+                v, w = v + va - prev[3], w + wa - prev[4]
+            pose = unicycle_exact(a[:3], v, w, (j - j0) * dt)
+            vw = np.array([v, w])
+        return BufferedReference(np.r_[pose[0], pose[1], wrap_angle(pose[2]), vw], j0, j - j0)
 
 
 def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout_s: float):
@@ -72,7 +119,7 @@ class Agent:
         self.ctrl = Controller(self.sc, solver)
         self.trajectory = trajectory_of(self.sc)
         self.dt = self.sc.scenario.dt_s
-        self.buffer = PredecessorBuffer(self.sc.formation.time_gap_ticks, self.dt)
+        self.buffer = BridgingBuffer(self.sc.formation.time_gap_ticks, self.dt)
         self.cond = threading.Condition()
         self.inbox = inbox
         self.drops = msg.DropCounter()
@@ -123,8 +170,10 @@ class Agent:
             return self.trajectory.at(k * self.dt), 0, pb.MODE_NORMAL
         j = self.buffer.wanted_tick(k)
         with self.cond:
-            if j >= self.subscribed_from_tick:
-                self.cond.wait_for(lambda: self.buffer.has(j), timeout=self.wait_s)
+            if j >= self.subscribed_from_tick:  # a later state arrived: j's is lost, bridge it
+                self.cond.wait_for(
+                    lambda: self.buffer.has(j) or self.buffer.latest_tick > j, timeout=self.wait_s
+                )
             elif len(self.buffer) == 0:  # just re-linked: the predecessor's next broadcast
                 self.cond.wait_for(lambda: len(self.buffer) > 0, timeout=self.wait_s)
             br = self.buffer.reference(k)
@@ -213,7 +262,7 @@ def serve(args: argparse.Namespace) -> int:
     run_id = keys.validate_run_id(args.run_id)
     name = args.name or f"{args.role}-{os.getpid()}"
     with Bus(
-        mode="client" if args.connect else "peer", connect=args.connect, listen=args.listen,
+        mode=args.mode, connect=args.connect, listen=args.listen,
         config_file=args.zenoh_config, connect_timeout_s=args.join_timeout,
         faults=injector_from_args(args, None, "agent"),
     ) as bus:  # fmt: skip

@@ -42,6 +42,8 @@ from __future__ import annotations
 import contextlib
 import heapq
 import itertools
+import json
+import logging
 import math
 import threading
 import time
@@ -56,6 +58,7 @@ from swarm import keys
 from swarm.config import ConfigError
 
 Send = Callable[[str, bytes], None]
+log = logging.getLogger("swarm.faults")
 
 PUBLISH_PERIOD_S = 1.0
 KINDS = ("drop", "burst", "delay", "dup", "reorder", "corrupt", "partition")
@@ -457,6 +460,9 @@ class FaultInjector:
             self._counter_send = send
         self.flush()
         self._maybe_publish(force=True)
+        if self.rules:  # the injector's own counts, for comparison with the published ones
+            own = {"uav_id": self.uav_id, "role": self.role, "rules": self.counters}
+            log.info("FAULTS %s", json.dumps(own))
         with self._cv:
             self._closed = True
             self._cv.notify_all()

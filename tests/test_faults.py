@@ -274,3 +274,81 @@ def test_injector_from_args():
     assert inj is not None and inj.run_id == "r1" and inj.dt_s is None
     with pytest.raises(ConfigError):
         faults.injector_from_args(argparse.Namespace(faults=["nope"]), None, "plant")
+
+
+# ---------------------------------------------------------------------------------- closed loop
+# Distributed path: router + plant + 3 agents as loopback subprocesses (lockstep). The agents use
+# the exact solver (deterministic, fast); lockstep reproduces `swarm sim` to 1e-9, so the
+# fault-free reference figures come from the in-process run of the same scenario and solver.
+
+
+@pytest.fixture(scope="module")
+def fault_free():
+    from swarm import config, sim
+
+    sc = config.load("paper-disturbed", ["solver.trace_tick=100000"])
+    res = sim.run(sc, "exact")
+    return {u.id: u.rms_error_second_half_m for u in res.summary.uavs}
+
+
+def _faulty_run(endpoint: str, run_id: str, rules: list[str]):
+    import json
+
+    from conftest import start, stop
+
+    from swarm.transport import Bus
+
+    fa = [x for r in rules for x in ("--fault", r)]
+    published: dict[int, bytes] = {}
+    with Bus(connect=[endpoint]) as bus:
+        bus.subscribe(keys.faults_key(run_id), lambda k, p: published.__setitem__(
+            msg.peek_header(p).uav_id, p))  # fmt: skip
+        plant = start(
+            "plant", "paper-disturbed", "--connect", endpoint, "--run-id", run_id,
+            "--deadline-ms", "200", *fa,
+        )  # fmt: skip
+        common = ("--connect", endpoint, "--run-id", run_id, "--solver", "exact", *fa)
+        agents = [start("agent", "--role", r, *common) for r in ("leader", "follower", "follower")]
+        try:
+            out, err = plant.communicate(timeout=180)
+            assert plant.returncode == 0, err[-3000:]
+            outs = [a.communicate(timeout=30) for a in agents]
+        finally:
+            for p in (plant, *agents):
+                stop(p)
+        time.sleep(0.3)  # the agents' final counters
+    assert [a.returncode for a in agents] == [0, 0, 0], [e[-2000:] for _, e in outs]
+    line = next(ln for ln in out.splitlines() if ln.startswith("SUMMARY "))
+    summary = json.loads(line[len("SUMMARY ") :])
+    own = {}
+    for e in (err, *(e for _, e in outs)):
+        for ln in e.splitlines():
+            if "FAULTS " in ln:
+                d = json.loads(ln.split("FAULTS ", 1)[1])
+                own[d["uav_id"]] = d["rules"]
+    return summary, published, own
+
+
+def _check_counts(published, own, n_rules: int) -> int:
+    """Published FaultCounters (the last of each agent) equal the agents' own; total dropped."""
+    assert set(published) == set(own) == {0, 1, 2, 3}  # the plant's (0) and each agent's
+    dropped = 0
+    for uid, payload in published.items():
+        m = msg.decode(msg.FaultCounters, payload)
+        assert len(m.rules) == n_rules
+        got = [{k: getattr(r, k) for k in faults.COUNTERS} for r in m.rules]
+        assert got == own[uid]
+        dropped += sum(r.dropped for r in m.rules)
+    return dropped
+
+
+@pytest.mark.zenoh
+def test_30pc_state_drop_keeps_second_half_rms_within_2x(router, fault_free):
+    summary, published, own = _faulty_run(router, "drop30", ["drop:state:p=0.3"])
+    dropped = _check_counts(published, own, 1)
+    assert 300 < dropped < 420  # of the 3 x 400 broadcasts
+    rms = {u["id"]: u["rms_error_second_half_m"] for u in summary["uavs"]}
+    print("fault-free", fault_free, "30% state drop", rms, "dropped", dropped)
+    for uid in (2, 3):
+        assert rms[uid] <= 2.0 * fault_free[uid], (uid, rms[uid], fault_free[uid])
+    assert summary["min_separation_m"] > 10.0
