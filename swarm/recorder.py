@@ -135,7 +135,7 @@ def main(args: argparse.Namespace) -> int:
             recorder = Recorder(rec, run_id, _live(args, run_id))
             try:
                 with Bus(
-                    mode="client" if args.connect else "peer", connect=args.connect,
+                    mode=getattr(args, "mode", None) or "peer", connect=args.connect,
                     listen=args.listen, config_file=args.zenoh_config,
                 ) as bus:  # fmt: skip
                     bus.subscribe(keys.run_wildcard(run_id), recorder.on_sample)
