@@ -22,7 +22,7 @@ COPY docker/wheels/ /wheels/
 COPY pyproject.toml /tmp/pyproject.toml
 # The dependency list is read from pyproject.toml, the single source of truth.
 # --no-index whenever wheels were staged: a partial set must fail, not half-download.
-# The build requirements are kept as wheels in /buildreqs so that the final stage can
+# The build requirements are kept as wheels in /opt/buildreqs so that the final stage can
 # `pip install .` without any network either.
 RUN if ls /wheels/*.whl >/dev/null 2>&1; then \
         export PIP_NO_INDEX=1 PIP_FIND_LINKS=/wheels; \
@@ -32,7 +32,7 @@ print("\n".join(m["project"]["dependencies"])); \
 print("\n".join(m["build-system"]["requires"]), file=open("/tmp/buildreqs.txt", "w"))' \
         /tmp/pyproject.toml >/tmp/requirements.txt; \
     /opt/venv/bin/pip install -r /tmp/requirements.txt; \
-    /opt/venv/bin/pip wheel --wheel-dir /buildreqs -r /tmp/buildreqs.txt
+    /opt/venv/bin/pip wheel --wheel-dir /opt/buildreqs -r /tmp/buildreqs.txt
 
 # ---- source: the build context minus the staged wheels ------------------------------
 # .dockerignore cannot drop docker/wheels/ (the deps stage needs it), so the source tree
@@ -42,19 +42,23 @@ COPY . /src
 RUN rm -rf /src/docker
 
 # ---- runtime ----------------------------------------------------------------------
+# Every step that does not depend on the dependencies or the source comes first: on a
+# slow storage driver (fuse-overlayfs here) each step on top of the 1.3 GB venv layer
+# costs seconds, even a metadata one, so only five steps follow it.
 FROM ${BASE_IMAGE}
 SHELL ["/bin/sh", "-eu", "-c"]
 
 # uid 1000: the usual first user on a Linux host, so bind-mounted output is theirs by
 # default; compose may still run any service as another uid (the recorder does).
 # numba caches compiled code (cache=True) next to the module by default, in the
-# root-owned site-packages, and fails there; NUMBA_CACHE_DIR points it at a
-# world-writable (sticky) directory instead, which compose shares as a volume.
+# root-owned site-packages, and fails there; NUMBA_CACHE_DIR points it elsewhere.
 RUN useradd --uid 1000 --user-group --create-home --shell /usr/sbin/nologin swarm \
     && mkdir -p /recordings /var/cache/numba \
     && chown swarm:swarm /recordings \
     && chmod 1777 /var/cache/numba
 
+# HOME is fixed (not taken from /etc/passwd) so that a service run as another uid (the
+# recorder runs as the invoking user) still finds the Rerun settings written below.
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
@@ -64,26 +68,30 @@ ENV PATH=/opt/venv/bin:$PATH \
     NUMBA_CACHE_DIR=/var/cache/numba \
     MPLCONFIGDIR=/tmp/matplotlib \
     HOME=/home/swarm
-
-COPY --from=deps /opt/venv /opt/venv
-COPY --from=deps /buildreqs /tmp/buildreqs
-COPY --from=source /src /src
-WORKDIR /src
-# Installed the way the README installs it; the dependencies are already satisfied, so
-# pip needs nothing but the build backend, from the wheels kept by the deps stage.
-RUN PIP_NO_INDEX=1 PIP_FIND_LINKS=/tmp/buildreqs pip install . \
-    && rm -rf /tmp/buildreqs /src/build \
-    && swarm --help >/dev/null
-
-# HOME is fixed (not taken from /etc/passwd) so that a service run as another uid (the
-# recorder runs as the invoking user) still finds the Rerun settings written here.
-# Numeric, so that runtimes can tell it is not root without reading /etc/passwd.
-USER 1000:1000
 WORKDIR /home/swarm
-# Rerun's usage analytics: off, containers must not phone home (config file, read by
-# the viewer and the SDK alike; world-readable).
-RUN rerun analytics disable >/dev/null 2>&1 \
-    && test -f /home/swarm/.config/rerun/analytics.json
 EXPOSE 7447
 ENTRYPOINT ["swarm"]
 CMD ["--help"]
+
+COPY --from=deps /opt /opt
+# Rerun's usage analytics: off, containers must not phone home (a config file, read by
+# the viewer and the SDK alike; world-readable, so any uid gets it).
+RUN rerun analytics disable >/dev/null 2>&1 \
+    && test -f /home/swarm/.config/rerun/analytics.json \
+    && chown -R 1000:1000 /home/swarm
+COPY --from=source /src /src
+# Installed the way the README installs it (`pip install .` in the checkout); the
+# dependencies are already there, so pip needs nothing but the build backend, from the
+# wheels kept by the deps stage: no network.
+RUN PIP_NO_INDEX=1 PIP_FIND_LINKS=/opt/buildreqs pip install /src \
+    && rm -rf /opt/buildreqs /src/build \
+    && swarm --help >/dev/null
+# Numeric, so that runtimes can tell it is not root without reading /etc/passwd.
+USER 1000:1000
+# Compile every numba function once, here, into the image's cache (as the runtime user,
+# who owns it): a cold agent spends ~20 s in the JIT on its first ticks (much more with
+# several agents sharing the cores), a warm one starts at once. The short in-process run
+# of the paper scenario reaches every function of the dnn and pdnn solvers. On a host
+# with another CPU numba misses this cache and compiles again, in the container.
+RUN swarm sim paper --set scenario.duration_s=2 --no-record --quiet >/dev/null \
+    && swarm sim paper --solver pdnn --set scenario.duration_s=2 --no-record --quiet >/dev/null

@@ -28,9 +28,6 @@ x-swarm: &swarm
     SWARM_SCENARIO: ${SWARM_SCENARIO:-paper}
     SWARM_REALTIME: ${SWARM_REALTIME:-0}
     SWARM_SPEED: ${SWARM_SPEED:-1}
-  volumes:
-    # numba's compiled-code cache, shared: the second container onwards starts warm.
-    - numba-cache:/var/cache/numba
 
 services:
   router:
@@ -68,16 +65,27 @@ services:
       SWARM_RERUN_URL: ${SWARM_RERUN_URL:-}
     volumes:
       - ${SWARM_RECORDINGS:-./recordings}:/recordings
-      - numba-cache:/var/cache/numba
     depends_on:
       router:
         condition: service_healthy
     healthcheck:
-      # The recorder creates its file once it is subscribed: from then on the plant
-      # may start, and no tick is lost.
-      test: ["CMD-SHELL", "test -s \"/recordings/$${SWARM_RUN_ID}.mcap\""]
+      # Ready: its file is open and its Zenoh session is up (a TCP connection to the
+      # router's port is established); it subscribes right then, so the plant may start
+      # without losing a tick. (A file alone could be a previous run's.)
+      test:
+        - CMD
+        - python
+        - -c
+        - |
+          import os, pathlib, sys
+          port = int(os.environ["SWARM_CONNECT"].split(",")[0].rsplit(":", 1)[1])
+          tables = [t for t in ("/proc/net/tcp", "/proc/net/tcp6") if os.path.exists(t)]
+          rows = [r.split() for t in tables for r in open(t).readlines()[1:]]
+          up = any(r[2].endswith(":%04X" % port) and r[3] == "01" for r in rows)
+          out = pathlib.Path("/recordings", os.environ["SWARM_RUN_ID"] + ".mcap")
+          sys.exit(0 if up and out.is_file() else 1)
       interval: 1s
-      timeout: 2s
+      timeout: 3s
       retries: 60
     # A crash restarts it (it reopens the file); the end of the run (exit 0) does not.
     restart: on-failure
@@ -140,7 +148,6 @@ services:
       - --web-viewer-port=9090
       - --port=9876
     environment: {}
-    volumes: []
     ports:
       - "${SWARM_VIEWER_BIND:-127.0.0.1}:${SWARM_VIEWER_PORT:-9090}:9090"
       - "${SWARM_VIEWER_BIND:-127.0.0.1}:${SWARM_VIEWER_GRPC_PORT:-9876}:9876"
@@ -150,6 +157,3 @@ services:
       timeout: 3s
       retries: 15
     restart: unless-stopped
-
-volumes:
-  numba-cache:

@@ -15,12 +15,14 @@ start=$SECONDS
 "$here/build-base.sh"
 "$here/fetch-wheels.sh"
 log "building $SWARM_IMAGE from $SWARM_BASE_IMAGE"
-# The legacy builder and BuildKit both work; quiet unless it fails (the log says why).
-build_log="$(mktemp)"
-trap 'rm -f "$build_log"' EXIT
-if ! docker build --build-arg BASE_IMAGE="$SWARM_BASE_IMAGE" -t "$SWARM_IMAGE" \
-        "$REPO_ROOT" >"$build_log" 2>&1; then
+# The legacy builder and BuildKit both work. Quiet unless it fails; the log, each line
+# time-stamped (to see where the time goes), stays in the cache folder.
+mkdir -p "$SWARM_DOCKER_CACHE"
+build_log="$SWARM_DOCKER_CACHE/last-build.log"
+if ! docker build --build-arg BASE_IMAGE="$SWARM_BASE_IMAGE" -t "$SWARM_IMAGE" "$REPO_ROOT" 2>&1 \
+        | while IFS= read -r line; do printf '%(%H:%M:%S)T %s\n' -1 "$line"; done >"$build_log"; then
     tail -n 40 "$build_log" >&2
+    log "build failed; full log: $build_log"
     exit 1
 fi
 log "image $SWARM_IMAGE ready in $((SECONDS - start)) s"

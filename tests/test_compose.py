@@ -274,3 +274,16 @@ def test_dockerfile_takes_its_base_as_a_build_argument():
     assert "ARG BASE_IMAGE=python:3.11-slim" in text
     assert text.count("FROM ${BASE_IMAGE}") >= 1
     assert re.search(r"^USER 1000:1000$", text, re.M), "the image runs as a non-root user"
+
+
+def test_python_healthchecks_compile():
+    # A healthcheck that is not valid Python never turns healthy: compose would wait it out.
+    services = load(COMPOSE)["services"]
+    services["router (test)"] = load(COMPOSE_TEST)["services"]["router"]
+    checked = 0
+    for name, svc in services.items():
+        test = svc.get("healthcheck", {}).get("test", [])
+        if test[:3] == ["CMD", "python", "-c"]:
+            compile(test[3], f"{name} healthcheck", "exec")
+            checked += 1
+    assert checked >= 3
