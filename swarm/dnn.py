@@ -386,6 +386,39 @@ def polish(Dn, dn, bhat, weight, act, R, n, sel, Lg, w, muc, zc):
     for i in range(k):
         muc[sel[i]] = w[i]
     z_from_mu(bhat, Dn, muc, R, n, zc)
+    return k
+
+
+@njit(cache=True)
+def dependent_swap(Dn, d, sel, k, Lg, w, muc, n):
+    """The row of the factorised set to leave when the violated row d depends on it.
+
+    D_d = Σ cᵢ D_sel,i with (D_sel D_selᵀ) c = D_sel D_dᵀ. Raising d's multiplier by t
+    changes the others by −t c, so the first to reach zero (the ratio test of dual
+    active-set methods, Goldfarb-Idnani) is the one to drop. Returns its index in sel
+    or -1.
+    """
+    for i in range(k):
+        g = 0.0
+        for j in range(n):
+            g += Dn[sel[i], j] * Dn[d, j]
+        for j in range(i):
+            g -= Lg[i, j] * w[j]
+        w[i] = g / Lg[i, i]
+    for i in range(k - 1, -1, -1):
+        g = w[i]
+        for j in range(i + 1, k):
+            g -= Lg[j, i] * w[j]
+        w[i] = g / Lg[i, i]
+    best = -1
+    ratio = np.inf
+    for i in range(k):
+        if w[i] > 1e-12:
+            t = muc[sel[i]] / w[i]
+            if t < ratio:
+                ratio = t
+                best = i
+    return best
 
 
 @njit(cache=True)
@@ -395,14 +428,17 @@ def try_polish(P, q, G, h, lb, ub, L, bhat, Dn, dn, s, rvar, rsgn, weight, act, 
 
     If the equality solution on the set is not certified, the set is corrected the way a
     primal-dual active-set step would (drop rows with a negative multiplier, add rows the
-    equality solution violates) and tried again, at most ``npass`` sets in all; each set
-    is remembered so that no set is ever factorised twice in one solve.
+    equality solution violates; if only a dependent row of the set is violated, swap it
+    in by :func:`dependent_swap`) and tried again, at most ``npass`` sets in all; each
+    set is remembered so that no set is ever factorised twice in one solve.
     """
     res = np.inf
     for p in range(npass):
-        polish(Dn, dn, bhat, weight, act, R, n, sel, Lg, w, muc, zc)
+        k = polish(Dn, dn, bhat, weight, act, R, n, sel, Lg, w, muc, zc)
         changed = False
         neg = False
+        dep = -1  # most violated row of the set that the pivot test skipped
+        dep_g = 0.0
         # Next set (primal-dual active-set rule): the rows with a positive multiplier in
         # the equality solution, plus the rows it violates. Rows of the set that the pivot
         # test skipped (dependent) and that are satisfied leave it.
@@ -420,6 +456,9 @@ def try_polish(P, q, G, h, lb, ub, L, bhat, Dn, dn, s, rvar, rsgn, weight, act, 
                     g -= Dn[r, j] * zc[j]
                 if g < 0.0:
                     a = 1
+                    if act[r] and g < dep_g:
+                        dep = r
+                        dep_g = g
             if a != act[r]:
                 act[r] = a
                 changed = True
@@ -427,7 +466,15 @@ def try_polish(P, q, G, h, lb, ub, L, bhat, Dn, dn, s, rvar, rsgn, weight, act, 
             z_from_mu(bhat, Dn, muc, R, n, zc)
         unscale(L, zc, muc, s, rvar, rsgn, R, n, m, x, y, ylb, yub)
         res = kkt_residual_nb(P, q, G, h, lb, ub, x, y, ylb, yub, w)  # w is free again
-        if res <= tol or not changed or p == npass - 1:
+        if res <= tol or p == npass - 1:
+            break
+        if not changed and dep >= 0:
+            # The set is consistent only without one of its rows (degenerate vertex).
+            i = dependent_swap(Dn, dep, sel, k, Lg, w, muc, n)
+            if i >= 0:
+                act[sel[i]] = 0
+                changed = True
+        if not changed:
             break
         if not remember(tried, ntried, active_hash(act, R)):
             break
@@ -643,7 +690,11 @@ def _dnn_network(fw, iw, n, m, tol, omega, max_iter, use_polish, polish_k, npass
                 act[r] = a
                 act_prev[r] = a
             stable = stable + 1 if same else 0
-            if stable >= polish_k and remember(tried, ntried, active_hash(act, R)):
+            # A set that stays put is retried every 64 sweeps: the pivot order (by μ) of
+            # a degenerate set improves as the network converges.
+            if stable >= polish_k and (
+                remember(tried, ntried, active_hash(act, R)) or stable % 64 == 0
+            ):
                 ntried += 1
                 iw[I_POLISH] += 1
                 res, ntried = try_polish(P, q, G, h, lb, ub, L, bhat, Dn, dn, s, rvar, rsgn, mu,

@@ -236,7 +236,7 @@ class OsqpSolver(_ExactBase):
             y0 = check_vector("y0", y0, self.m, "(m,)")
             yfull = np.concatenate([y0, np.zeros(self.n)])
             self._prob.warm_start(y=yfull)
-        r = self._prob.solve()
+        r = self._prob.solve(raise_error=False)
         st = r.info.status_val
         y_all = np.asarray(r.y, dtype=float) if r.y is not None else None
         x = np.asarray(r.x, dtype=float) if r.x is not None else None

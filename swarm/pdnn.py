@@ -196,7 +196,10 @@ def pdnn_kernel(fw, iw, traj):
                     same = False
                 act_prev[r] = act[r]
             stable = stable + 1 if same else 0
-            if stable >= polish_k and remember(tried, ntried, active_hash(act, R)):
+            # retried every 64 steps while it stays put (see swarm.dnn._dnn_network)
+            if stable >= polish_k and (
+                remember(tried, ntried, active_hash(act, R)) or stable % 64 == 0
+            ):
                 ntried += 1
                 iw[I_POLISH] += 1
                 res, ntried = try_polish(P, q, G, h, lb, ub, L, bhat, Dn, dn, s, rvar, rsgn, dl,
