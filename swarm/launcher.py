@@ -121,15 +121,25 @@ class Launcher:
         common = ["--connect", self.endpoint, "--run-id", self.run_id, "--listen", "tcp/127.0.0.1:0"]
         faults = [x for f in a.faults for x in ("--fault", f)]
         sets = [x for o in self.overrides for x in ("--set", o)]
+        if not a.no_record:
+            # The recorder first, and subscribed, before anything is published: zero loss.
+            rec = ["record", *common, "--out", str(a.out)]
+            if a.viewer:
+                rec.append("--viewer")
+            ready = threading.Event()
+            recorder = self.spawn(
+                "recorder", swarm_cmd(*rec),
+                lambda c, line: ready.set() if line.startswith("swarm record: run") else None,
+            )  # fmt: skip
+            t_end = time.monotonic() + 60.0
+            while not ready.wait(0.05):
+                if not recorder.alive() or time.monotonic() > t_end:
+                    self.failed = recorder
+                    raise RuntimeError("the recorder did not start")
         plant = ["plant", a.scenario, *sets, *common, "--progress", *faults]
         if a.realtime:
             plant += ["--realtime", "--speed", str(a.speed)]
         self.plant = self.spawn("plant", swarm_cmd(*plant), self._on_plant_line)
-        if not a.no_record:
-            rec = ["record", *common, "--out", str(a.out)]
-            if a.viewer:
-                rec.append("--viewer")
-            self.spawn("recorder", swarm_cmd(*rec))
         for i in range(self.sc.fleet.count):
             role = "leader" if i == 0 else "follower"
             self.spawn(f"agent-{i + 1}", swarm_cmd("agent", "--role", role, *common, *faults))
@@ -191,6 +201,8 @@ def main(args: argparse.Namespace) -> int:
     try:
         launcher.start_all()
         rc = launcher.wait()
+    except RuntimeError as exc:
+        print(f"swarm up: {exc}", file=sys.stderr)
     except KeyboardInterrupt:
         print("swarm up: interrupted; stopping every child", file=sys.stderr)
         rc = 130
