@@ -48,16 +48,41 @@ def run_size(n: int, duration_s: float) -> dict:
     procs = [subprocess.Popen(swarm("router", "--listen", ep), stdout=subprocess.DEVNULL)]
     time.sleep(0.5)
     plant = subprocess.Popen(
-        swarm("plant", "paper", "--set", f"fleet.count={n}", "--set", f"scenario.duration_s={duration_s}",
-              "--connect", ep, "--run-id", rid, "--join-timeout", "600"),
-        stdout=subprocess.PIPE, text=True, cwd=ROOT,
-    )  # fmt: skip
+        swarm(
+            "plant",
+            "paper",
+            "--set",
+            f"fleet.count={n}",
+            "--set",
+            f"scenario.duration_s={duration_s}",
+            "--connect",
+            ep,
+            "--run-id",
+            rid,
+            "--join-timeout",
+            "600",
+        ),
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     agents = [
         subprocess.Popen(
-            swarm("agent", "--role", "leader" if i == 0 else "follower", "--connect", ep, "--run-id", rid,
-                  "--join-timeout", "600"),
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT,
-        )  # fmt: skip
+            swarm(
+                "agent",
+                "--role",
+                "leader" if i == 0 else "follower",
+                "--connect",
+                ep,
+                "--run-id",
+                rid,
+                "--join-timeout",
+                "600",
+            ),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            cwd=ROOT,
+        )
         for i in range(n)
     ]
     summary = None
@@ -94,7 +119,9 @@ def timed(cmd: list[str]) -> float:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 3, 10, 30, 50])
     ap.add_argument("--duration-s", type=float, default=60.0, help="sim seconds per size")
     ap.add_argument("--json", type=Path)
@@ -102,13 +129,27 @@ def main() -> int:
     rows = [run_size(n, a.duration_s) for n in a.sizes]
     up = timed(swarm("up", "paper", "--no-record"))
     sim = timed(swarm("sim", "paper", "--no-record", "--quiet"))
-    print(f"{'N':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} {'RSS/agent [MB]':>15} {'USS/agent [MB]':>15}")
+    print(
+        f"{'N':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "
+        f"{'RSS/agent [MB]':>15} {'USS/agent [MB]':>15}"
+    )
     for r in rows:
-        print(f"{r['n']:>4} {r['tick_p50_ms']:>14.2f} {r['tick_p99_ms']:>14.2f} {r['command_misses']:>7} "
-              f"{r['rss_mb_max'] or float('nan'):>15.1f} {r['uss_mb_max'] or float('nan'):>15.1f}")  # fmt: skip
-    print(f"paper scenario: swarm up {up:.2f} s wall (incl. process start), swarm sim {sim:.2f} s, "
-          f"ratio {up / sim:.2f}")  # fmt: skip
-    out = {"sizes": rows, "up_wall_s": up, "sim_wall_s": sim, "up_over_sim": up / sim, "cpus": os.cpu_count()}
+        print(
+            f"{r['n']:>4} {r['tick_p50_ms']:>14.2f} {r['tick_p99_ms']:>14.2f} "
+            f"{r['command_misses']:>7} "
+            f"{r['rss_mb_max'] or float('nan'):>15.1f} {r['uss_mb_max'] or float('nan'):>15.1f}"
+        )
+    print(
+        f"paper scenario: swarm up {up:.2f} s wall (incl. process start), swarm sim {sim:.2f} s, "
+        f"ratio {up / sim:.2f}"
+    )
+    out = {
+        "sizes": rows,
+        "up_wall_s": up,
+        "sim_wall_s": sim,
+        "up_over_sim": up / sim,
+        "cpus": os.cpu_count(),
+    }
     if a.json:
         a.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0

@@ -25,9 +25,9 @@ from plant.membership import Chain, JoinRefused
 from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
+from swarm.faults import injector_from_args
 from swarm.metrics import RunSummary, min_separation, uav_metrics
 from swarm.proto import swarm_pb2 as pb
-from swarm.faults import injector_from_args
 from swarm.transport import Bus, TransportError, drain
 from swarm.world import World, spawn_pose
 
@@ -131,11 +131,17 @@ class Plant:
 
     def _reply(self, ok, reason, uav_id=0, role="follower", pred=0, pose=(0.0, 0.0, 0.0)) -> bytes:
         reply = msg.new(
-            msg.JoinReply, self.run_id, self.tick, self._stamp_ns(),
-            accepted=ok, reason=reason, uav_id=uav_id,
+            msg.JoinReply,
+            self.run_id,
+            self.tick,
+            self._stamp_ns(),
+            accepted=ok,
+            reason=reason,
+            uav_id=uav_id,
             role=pb.ROLE_LEADER if role == "leader" else pb.ROLE_FOLLOWER,
-            predecessor_id=pred, scenario_toml=self.scenario_text if ok else "",
-        )  # fmt: skip
+            predecessor_id=pred,
+            scenario_toml=self.scenario_text if ok else "",
+        )
         if ok:
             reply.spawn.x_m, reply.spawn.y_m, reply.spawn.theta_rad = (float(v) for v in pose)
         return msg.encode(reply)
@@ -196,7 +202,7 @@ class Plant:
 
     # ------------------------------------------------------------------ the run
     def _stamp_ns(self) -> int:
-        return int(round(self.tick * self.dt * 1e9))
+        return round(self.tick * self.dt * 1e9)
 
     def wait_for_agents(self) -> None:
         t_end = time.monotonic() + self.join_timeout_s
@@ -212,7 +218,8 @@ class Plant:
             if time.monotonic() > t_end:
                 raise TimeoutError(
                     f"only {n} of {self.min_agents} agents joined within {self.join_timeout_s:g} s "
-                    f"(is the router reachable and are the agents started with --run-id {self.run_id}?)"
+                    f"(is the router reachable, are the agents started with --run-id "
+                    f"{self.run_id}?)"
                 )
             if self.stop.wait(0.02):
                 return
@@ -242,8 +249,17 @@ class Plant:
             for u in ids:
                 p = self.world.pose(u)
                 m = msg.new(
-            msg.Measurement, self.run_id, k, self._stamp_ns(), u, predecessor_id=preds[u], x_m=p[0], y_m=p[1], theta_rad=p[2], sim_time_s=k * self.dt,
-                )  # fmt: skip
+                    msg.Measurement,
+                    self.run_id,
+                    k,
+                    self._stamp_ns(),
+                    u,
+                    predecessor_id=preds[u],
+                    x_m=p[0],
+                    y_m=p[1],
+                    theta_rad=p[2],
+                    sim_time_s=k * self.dt,
+                )
                 self.bus.put(keys.measurement_key(self.run_id, u), msg.encode(m))
             got = self._collect_commands(k, set(ids), t_start)
             self.tick_times.append(time.perf_counter() - t_tick)
@@ -297,7 +313,7 @@ class Plant:
                 break
 
     def _handle(self, item, k: int, got: dict) -> None:
-        tag, key, payload = item
+        tag, _key, payload = item
         if tag == "command":
             c = msg.try_decode(msg.Command, payload, self.drops, run_id=self.run_id, log=log)
             if c is None:
@@ -308,8 +324,10 @@ class Plant:
             vs = self.sc.vehicle
             # Commands outside the physical envelope (with a margin for the disturbance) are
             # rejected, never integrated; NaN/inf never decode.
-            if not (vs.v_min_mps - 1.0 <= c.v_mps <= vs.v_max_mps + 1.0
-                    and abs(c.omega_radps) <= vs.omega_max_radps + 1.0):  # fmt: skip
+            if not (
+                vs.v_min_mps - 1.0 <= c.v_mps <= vs.v_max_mps + 1.0
+                and abs(c.omega_radps) <= vs.omega_max_radps + 1.0
+            ):
                 self.commands_rejected += 1
                 if self.drops.record("Command.out_of_range"):
                     log.warning(
@@ -337,10 +355,16 @@ class Plant:
         for i, u in enumerate(ids):
             p = pose_k[u]
             m.uavs.add(
-                uav_id=u, x_m=p[0], y_m=p[1], theta_rad=p[2],
-                v_applied_mps=self.world.last_applied[i, 0], omega_applied_radps=self.world.last_applied[i, 1],
-                d_v=self.world.last_d[i, 0], d_omega=self.world.last_d[i, 1], command_missed=u in missed,
-            )  # fmt: skip
+                uav_id=u,
+                x_m=p[0],
+                y_m=p[1],
+                theta_rad=p[2],
+                v_applied_mps=self.world.last_applied[i, 0],
+                omega_applied_radps=self.world.last_applied[i, 1],
+                d_v=self.world.last_d[i, 0],
+                d_omega=self.world.last_d[i, 1],
+                command_missed=u in missed,
+            )
         self.bus.put(keys.plant_state_key(self.run_id), msg.encode(m))
 
     # ------------------------------------------------------------------ summary
@@ -363,7 +387,7 @@ class Plant:
                     np.asarray(lg.iterations)[order],
                     np.asarray(lg.solve_time_s)[order],
                     sc.scenario.duration_s,
-                )  # fmt: skip
+                )
             )
         ids = sorted(self.chain.ever)
         pos = np.full((len(self.truth), len(ids), 2), np.nan)
@@ -372,27 +396,42 @@ class Plant:
                 if u in poses:
                     pos[k, j] = poses[u][:2]
         return RunSummary(
-            scenario=sc.scenario.name, solver=sc.solver.kind, ticks=len(self.truth),
+            scenario=sc.scenario.name,
+            solver=sc.solver.kind,
+            ticks=len(self.truth),
             wall_time_s=getattr(self, "wall_time_s", 0.0),
-            min_separation_m=min_separation(pos) if len(ids) > 1 else float("inf"), uavs=uavs,
-        )  # fmt: skip
+            min_separation_m=min_separation(pos) if len(ids) > 1 else float("inf"),
+            uavs=uavs,
+        )
 
     def _summary_msg(self, s: RunSummary):
         m = msg.new(
-            msg.RunSummary, self.run_id, self.tick, self._stamp_ns(),
-            scenario=s.scenario, solver=s.solver, ticks=s.ticks, wall_time_s=s.wall_time_s,
+            msg.RunSummary,
+            self.run_id,
+            self.tick,
+            self._stamp_ns(),
+            scenario=s.scenario,
+            solver=s.solver,
+            ticks=s.ticks,
+            wall_time_s=s.wall_time_s,
             min_separation_m=s.min_separation_m if math.isfinite(s.min_separation_m) else 0.0,
-            command_misses=self.command_misses, departures=len(self.departures),
-        )  # fmt: skip
+            command_misses=self.command_misses,
+            departures=len(self.departures),
+        )
         for u in s.uavs:
             u = _finite(u)
             m.uavs.add(
-                uav_id=u.id, rms_error_m=u.rms_error_m, rms_error_second_half_m=u.rms_error_second_half_m,
-                final_error_m=u.final_error_m, max_u_violation=u.max_u_violation,
-                solver_iterations_p50=u.solver_iterations_p50, solver_iterations_p99=u.solver_iterations_p99,
-                solver_iterations_max=u.solver_iterations_max, solve_time_p50_s=u.solve_time_p50_s,
+                uav_id=u.id,
+                rms_error_m=u.rms_error_m,
+                rms_error_second_half_m=u.rms_error_second_half_m,
+                final_error_m=u.final_error_m,
+                max_u_violation=u.max_u_violation,
+                solver_iterations_p50=u.solver_iterations_p50,
+                solver_iterations_p99=u.solver_iterations_p99,
+                solver_iterations_max=u.solver_iterations_max,
+                solve_time_p50_s=u.solve_time_p50_s,
                 solve_time_p99_s=u.solve_time_p99_s,
-            )  # fmt: skip
+            )
         return m
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
@@ -420,14 +459,23 @@ def _finite(u):
 def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
     run_id = keys.validate_run_id(args.run_id)
     with Bus(
-        mode=args.mode, connect=args.connect, listen=args.listen,
-        config_file=args.zenoh_config, faults=injector_from_args(args, sc, "plant"),
-    ) as bus:  # fmt: skip
+        mode=args.mode,
+        connect=args.connect,
+        listen=args.listen,
+        config_file=args.zenoh_config,
+        faults=injector_from_args(args, sc, "plant"),
+    ) as bus:
         plant = Plant(
-            sc, bus, run_id, realtime=args.realtime, speed=args.speed, min_agents=args.min_agents,
-            join_timeout_s=args.join_timeout, deadline_s=args.deadline_ms / 1000.0,
+            sc,
+            bus,
+            run_id,
+            realtime=args.realtime,
+            speed=args.speed,
+            min_agents=args.min_agents,
+            join_timeout_s=args.join_timeout,
+            deadline_s=args.deadline_ms / 1000.0,
             departure_grace_s=args.departure_grace,
-        )  # fmt: skip
+        )
         plant.progress = args.progress
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: plant.stop.set())
@@ -444,7 +492,8 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         bus.queryable(keys.join_key(run_id), plant.on_join)
         bus.watch_liveliness(keys.alive_wildcard(run_id), plant.on_liveliness)
         print(
-            f"swarm plant: run {run_id}, scenario {sc.scenario.name}, waiting for {plant.min_agents} agents",
+            f"swarm plant: run {run_id}, scenario {sc.scenario.name}, "
+            f"waiting for {plant.min_agents} agents",
             flush=True,
         )
         try:
@@ -453,11 +502,19 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             print(f"swarm plant: error: {exc}", file=sys.stderr)
             return 3
         data = summary.to_dict()
-        data.update(command_misses=plant.command_misses, commands_rejected=plant.commands_rejected,
-                    departures=plant.departures, joins=plant.joins,
-                    tick_time_p50_s=float(np.percentile(plant.tick_times, 50)) if plant.tick_times else None,
-                    tick_time_p99_s=float(np.percentile(plant.tick_times, 99)) if plant.tick_times else None,
-                    malformed_dropped=plant.drops.as_dict())  # fmt: skip
+        data.update(
+            command_misses=plant.command_misses,
+            commands_rejected=plant.commands_rejected,
+            departures=plant.departures,
+            joins=plant.joins,
+            tick_time_p50_s=float(np.percentile(plant.tick_times, 50))
+            if plant.tick_times
+            else None,
+            tick_time_p99_s=float(np.percentile(plant.tick_times, 99))
+            if plant.tick_times
+            else None,
+            malformed_dropped=plant.drops.as_dict(),
+        )
         if args.json:
             args.json.write_text(json.dumps(data, indent=2) + "\n")
         if args.trajectory:

@@ -43,7 +43,9 @@ def _count(lo: int, hi: int):
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"expected an integer in [{lo}, {hi}], got {text!r}"
+            ) from None
         if not lo <= value <= hi:
             raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {value}")
         return value
@@ -53,53 +55,77 @@ def _count(lo: int, hi: int):
 
 def _add_scenario(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "scenario", nargs="?", default=_env("SWARM_SCENARIO", "paper"),
+        "scenario",
+        nargs="?",
+        default=_env("SWARM_SCENARIO", "paper"),
         help="shipped scenario name (paper, paper-disturbed, paper-constant, figure-eight, "
         "line-gust, waypoints) or a .toml file [env SWARM_SCENARIO, default paper]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
         help="override a scenario value with a dotted TOML key, e.g. observer.enabled=false",
-    )  # fmt: skip
+    )
 
 
 def _add_faults(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--fault", dest="faults", action="append", default=[], metavar="RULE",
+        "--fault",
+        dest="faults",
+        action="append",
+        default=[],
+        metavar="RULE",
         help="inject a fault, e.g. 'drop:state:p=0.3' (grammar in README 'Fault injection')",
-    )  # fmt: skip
+    )
 
 
 def _add_zenoh(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--connect", action="append", default=_env_list("SWARM_CONNECT"), metavar="ENDPOINT",
-        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable) [env SWARM_CONNECT]",
-    )  # fmt: skip
+        "--connect",
+        action="append",
+        default=_env_list("SWARM_CONNECT"),
+        metavar="ENDPOINT",
+        help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable) "
+        "[env SWARM_CONNECT]",
+    )
     p.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT",
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
         help="Zenoh endpoint to listen on (repeatable)",
-    )  # fmt: skip
+    )
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
     p.add_argument(
-        "--mode", choices=("peer", "client"), default=_env("SWARM_ZENOH_MODE", "peer"),
+        "--mode",
+        choices=("peer", "client"),
+        default=_env("SWARM_ZENOH_MODE", "peer"),
         help="Zenoh mode: peer (direct links, discovered through the router) or client (all "
         "traffic through the router) [env SWARM_ZENOH_MODE, default peer]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--run-id", default=_env("SWARM_RUN_ID", "default"),
+        "--run-id",
+        default=_env("SWARM_RUN_ID", "default"),
         help="run id scoping every key expression [env SWARM_RUN_ID, default 'default']",
-    )  # fmt: skip
+    )
 
 
 def _add_timebase(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--realtime", action="store_true", default=_env("SWARM_REALTIME", "0") == "1",
+        "--realtime",
+        action="store_true",
+        default=_env("SWARM_REALTIME", "0") == "1",
         help="tick on the wall clock instead of lockstep [env SWARM_REALTIME=1]",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--speed", type=_positive_float, default=float(_env("SWARM_SPEED", "1.0")),
+        "--speed",
+        type=_positive_float,
+        default=float(_env("SWARM_SPEED", "1.0")),
         help="real-time speed-up factor (with --realtime) [env SWARM_SPEED, default 1]",
-    )  # fmt: skip
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,7 +138,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sim", help="run a scenario in process (no network)")
     _add_scenario(p)
-    p.add_argument("--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)")
+    p.add_argument(
+        "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--out", type=Path, default=Path("recordings"), help="output directory")
     p.add_argument("--no-record", action="store_true", help="write no trajectory or MCAP files")
@@ -122,22 +150,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("up", help="run router, plant, agents and recorder as local processes")
     _add_scenario(p)
     p.add_argument(
-        "--followers", type=_count(0, 500), default=None,
+        "--followers",
+        type=_count(0, 500),
+        default=None,
         help="number of followers (default: the scenario's fleet.count - 1)",
-    )  # fmt: skip
+    )
     _add_timebase(p)
-    p.add_argument("--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)")
+    p.add_argument(
+        "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--out", type=Path, default=Path("recordings"), help="recording directory")
     p.add_argument("--no-record", action="store_true", help="start no recorder")
     p.add_argument("--viewer", action="store_true", help="stream live to a Rerun viewer")
     p.add_argument(
-        "--chaos", action="append", default=[], metavar="ACTION",
+        "--chaos",
+        action="append",
+        default=[],
+        metavar="ACTION",
         help="process fault, e.g. 'kill:3@60' or 'kill:3@60+restart:5' or 'stop:2@40-50' or "
         "'router@80'",
-    )  # fmt: skip
-    p.add_argument("--port", type=_count(0, 65535), default=0, help="router TCP port (0: pick a free one)")
-    p.add_argument("--timeout", type=_positive_float, default=600.0, help="give up after this many seconds")
+    )
+    p.add_argument(
+        "--port", type=_count(0, 65535), default=0, help="router TCP port (0: pick a free one)"
+    )
+    p.add_argument(
+        "--timeout", type=_positive_float, default=600.0, help="give up after this many seconds"
+    )
     _add_faults(p)
 
     p = sub.add_parser("plant", help="the plant process: true states, disturbances, clock")
@@ -145,15 +184,23 @@ def build_parser() -> argparse.ArgumentParser:
     _add_zenoh(p)
     _add_timebase(p)
     p.add_argument(
-        "--min-agents", type=_count(1, 10000), default=int(_env("SWARM_MIN_AGENTS", "0") or 0) or None,
+        "--min-agents",
+        type=_count(1, 10000),
+        default=int(_env("SWARM_MIN_AGENTS", "0") or 0) or None,
         help="start when this many agents joined [env SWARM_MIN_AGENTS, default fleet.count]",
-    )  # fmt: skip
-    p.add_argument("--join-timeout", type=_positive_float, default=120.0, help="seconds to wait for agents")
-    p.add_argument("--deadline-ms", type=_positive_float, default=2000.0, help="lockstep command deadline")
+    )
     p.add_argument(
-        "--departure-grace", type=_positive_float, default=3.0,
+        "--join-timeout", type=_positive_float, default=120.0, help="seconds to wait for agents"
+    )
+    p.add_argument(
+        "--deadline-ms", type=_positive_float, default=2000.0, help="lockstep command deadline"
+    )
+    p.add_argument(
+        "--departure-grace",
+        type=_positive_float,
+        default=3.0,
         help="seconds a UAV's liveliness token must stay gone before it counts as departed",
-    )  # fmt: skip
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--trajectory", type=Path, metavar="PATH", help="write true states to .npz")
     p.add_argument("--progress", action="store_true", help="print PROGRESS lines (for swarm up)")
@@ -163,22 +210,33 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--role", choices=("leader", "follower"), default=_env("SWARM_ROLE", "follower"))
     p.add_argument("--id", type=_count(0, 100000), default=0, help="requested UAV id (0: any)")
     p.add_argument("--name", default="", help="agent name for logs")
-    p.add_argument("--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)")
-    p.add_argument("--join-timeout", type=_positive_float, default=120.0, help="seconds to find the plant")
+    p.add_argument(
+        "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
+    )
+    p.add_argument(
+        "--join-timeout", type=_positive_float, default=120.0, help="seconds to find the plant"
+    )
     _add_zenoh(p)
     _add_faults(p)
 
     p = sub.add_parser("router", help="a Zenoh router")
     p.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT",
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
         help="endpoint to listen on (default tcp/0.0.0.0:7447)",
-    )  # fmt: skip
+    )
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
 
     p = sub.add_parser("record", help="record a run to MCAP (and stream to Rerun)")
     _add_zenoh(p)
-    p.add_argument("--out", type=Path, default=Path(_env("SWARM_OUT", "recordings")), help="output directory")
-    p.add_argument("--rerun-url", default=_env("SWARM_RERUN_URL"), help="stream to this Rerun viewer")
+    p.add_argument(
+        "--out", type=Path, default=Path(_env("SWARM_OUT", "recordings")), help="output directory"
+    )
+    p.add_argument(
+        "--rerun-url", default=_env("SWARM_RERUN_URL"), help="stream to this Rerun viewer"
+    )
     p.add_argument("--viewer", action="store_true", help="spawn a Rerun viewer and stream to it")
 
     p = sub.add_parser("replay", help="replay an MCAP recording in Rerun")

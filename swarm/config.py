@@ -50,14 +50,14 @@ class ReferenceSection:
     size_m: float = _f(300.0, 1e-3, 1e7, doc="lemniscate half-width")
     speed_mps: float = _f(15.0, 0.0, 1e3, doc="line and waypoints")
     heading_rad: float = _f(0.0, -2 * math.pi, 2 * math.pi, doc="line")
-    points_m: list[tuple[float, float]] = _f([(0.0, 0.0), (500.0, 0.0)], doc="waypoints")
+    points_m: list[tuple[float, float]] = _f([(0.0, 0.0), (500.0, 0.0)], doc="waypoints")  # noqa: RUF009 (_f makes a default_factory)
     turn_radius_m: float = _f(50.0, 1e-3, 1e7, doc="waypoints fillet radius")
 
 
 @dataclass(frozen=True)
 class FleetSection:
     count: int = _f(3, 1, 1000, doc="UAVs in the chain, leader included")
-    initial_poses: list[tuple[float, float, float]] = _f(
+    initial_poses: list[tuple[float, float, float]] = _f(  # noqa: RUF009 (a default_factory)
         [(-15.0, -10.0, 0.15), (-45.0, 10.0, -0.10), (-70.0, -15.0, 0.20)],
         doc="[x_m, y_m, theta_rad] per UAV; UAVs beyond the list spawn behind the last",
     )
@@ -96,7 +96,9 @@ class SolverSection:
 @dataclass(frozen=True)
 class ObserverSection:
     enabled: bool = _f(True)
-    gain: list[tuple[float, float, float]] = _f([(1.0, 0.0, 0.0), (0.0, 0.0, 1.0)], doc="L (2x3)")
+    gain: list[tuple[float, float, float]] = _f(  # noqa: RUF009 (a default_factory)
+        [(1.0, 0.0, 0.0), (0.0, 0.0, 1.0)], doc="L (2x3)"
+    )
     d_hat_max: tuple[float, float] = _f((0.5, 0.5), 0.0, 1e6)
 
 
@@ -144,7 +146,7 @@ class Scenario:
 
     @property
     def ticks(self) -> int:
-        return int(round(self.scenario.duration_s / self.scenario.dt_s))
+        return round(self.scenario.duration_s / self.scenario.dt_s)
 
 
 # ---------------------------------------------------------------- validation machinery
@@ -178,7 +180,8 @@ def _check(path: str, value: Any, tp: Any, meta: dict) -> Any:
         if not isinstance(value, list | tuple) or len(value) != len(args):
             raise ConfigError(f"{path}: got {value!r}; expected a list of {len(args)} numbers")
         return tuple(
-            _check(f"{path}[{i}]", v, a, meta) for i, (v, a) in enumerate(zip(value, args))
+            _check(f"{path}[{i}]", v, a, meta)
+            for i, (v, a) in enumerate(zip(value, args, strict=True))
         )
     if origin is list:
         (inner,) = typing.get_args(tp)
@@ -281,7 +284,9 @@ def resolve_path(name_or_path: str) -> Path:
     shipped = SCENARIO_DIR / f"{name_or_path}.toml"
     if not shipped.is_file():
         names = ", ".join(sorted(q.stem for q in SCENARIO_DIR.glob("*.toml")))
-        raise ConfigError(f"scenario: {name_or_path!r} is not a file or a shipped scenario ({names})")
+        raise ConfigError(
+            f"scenario: {name_or_path!r} is not a file or a shipped scenario ({names})"
+        )
     return shipped
 
 

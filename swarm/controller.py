@@ -29,11 +29,20 @@ def mpc_weights(sc: Scenario) -> MpcWeights:
     m = sc.mpc
     a = lambda v: np.asarray(v, dtype=float)  # noqa: E731
     return MpcWeights(
-        n_p=m.horizon_predict, n_c=m.horizon_control, dt_s=sc.scenario.dt_s,
-        q_w=a(m.q_weights), r_w=a(m.r_weights), rho=a(m.rho), u_min=a(m.u_min),
-        u_max=a(m.u_max), du_min=a(m.du_min), du_max=a(m.du_max), v1max=a(m.v1max),
-        v2max=a(m.v2max), eps_max=float(m.slack_max),
-    )  # fmt: skip
+        n_p=m.horizon_predict,
+        n_c=m.horizon_control,
+        dt_s=sc.scenario.dt_s,
+        q_w=a(m.q_weights),
+        r_w=a(m.r_weights),
+        rho=a(m.rho),
+        u_min=a(m.u_min),
+        u_max=a(m.u_max),
+        du_min=a(m.du_min),
+        du_max=a(m.du_max),
+        v1max=a(m.v1max),
+        v2max=a(m.v2max),
+        eps_max=float(m.slack_max),
+    )
 
 
 @dataclass(frozen=True)
@@ -66,9 +75,12 @@ class Controller:
         self.problem = MpcProblem(self.weights)
         self.solver_kind = solver or sc.solver.kind
         self.solver = make_solver(
-            self.solver_kind, self.problem.n, self.problem.m,
-            tol=sc.solver.tol, max_iter=sc.solver.max_iter,
-        )  # fmt: skip
+            self.solver_kind,
+            self.problem.n,
+            self.problem.m,
+            tol=sc.solver.tol,
+            max_iter=sc.solver.max_iter,
+        )
         self._setup_done = False
         self.observer = (
             DisturbanceObserver(sc.observer.gain, sc.scenario.dt_s, sc.observer.d_hat_max)

@@ -20,7 +20,8 @@ class DisturbanceSpec:
     """Parameters of every model; ``model`` selects one (see :data:`MODELS`).
 
     constant: d = constant (2,), its sign alternating along the chain (UAV 1 +, UAV 2 -, ...)
-    when ``constant_alternating`` (a uniform wind cancels between neighbours). sinusoid (SPEC §1): d_j = amplitude_j sin(freq_j t + phase_j
+    when ``constant_alternating`` (a uniform wind cancels between neighbours).
+    sinusoid (SPEC §1): d_j = amplitude_j sin(freq_j t + phase_j
     + uav_id * phase_per_uav_j). random: uniform in [-amplitude, amplitude], redrawn every
     sample. gust: a 1 - cos gust of peak ``amplitude`` from ``gust_start_s`` for
     ``gust_duration_s``. Every model is clipped to |d| <= d_max.

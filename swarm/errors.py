@@ -48,7 +48,9 @@ def discrete_error_model(v_r, omega_r, dt_s):
     return a_bar, b_bar
 
 
-def input_from_speeds(ref: np.ndarray, e: np.ndarray, v_mps: float, omega_radps: float) -> np.ndarray:
+def input_from_speeds(
+    ref: np.ndarray, e: np.ndarray, v_mps: float, omega_radps: float
+) -> np.ndarray:
     """Error-model input u = [v_r cos(theta_e) - v, omega_r - omega] (eq 3). Shape (2,)."""
     return np.array([ref[3] * math.cos(e[2]) - v_mps, ref[4] - omega_radps])
 

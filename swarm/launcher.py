@@ -9,6 +9,7 @@ named with the tail of its stderr. Children also die with the launcher (PR_SET_P
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import json
 import os
@@ -30,10 +31,8 @@ _PR_SET_PDEATHSIG = 1
 
 
 def _die_with_parent() -> None:  # runs in the child between fork and exec
-    try:
+    with contextlib.suppress(OSError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    except OSError:
-        pass
 
 
 def free_port() -> int:
@@ -55,9 +54,14 @@ class Child:
         self.log_path = log_dir / f"{self.name}.log"
         err = self.log_path.open("wb")
         self.proc = subprocess.Popen(
-            self.argv, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL,
-            preexec_fn=_die_with_parent, text=True, bufsize=1,
-        )  # fmt: skip
+            self.argv,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            stdin=subprocess.DEVNULL,
+            preexec_fn=_die_with_parent,
+            text=True,
+            bufsize=1,
+        )
         err.close()
 
         def pump() -> None:
@@ -118,7 +122,14 @@ class Launcher:
         port = a.port or free_port()
         self.endpoint = f"tcp/127.0.0.1:{port}"
         self.router = self.spawn("router", swarm_cmd("router", "--listen", self.endpoint))
-        common = ["--connect", self.endpoint, "--run-id", self.run_id, "--listen", "tcp/127.0.0.1:0"]
+        common = [
+            "--connect",
+            self.endpoint,
+            "--run-id",
+            self.run_id,
+            "--listen",
+            "tcp/127.0.0.1:0",
+        ]
         faults = [x for f in a.faults for x in ("--fault", f)]
         sets = [x for o in self.overrides for x in ("--set", o)]
         if not a.no_record:
@@ -128,9 +139,10 @@ class Launcher:
                 rec.append("--viewer")
             ready = threading.Event()
             recorder = self.spawn(
-                "recorder", swarm_cmd(*rec),
+                "recorder",
+                swarm_cmd(*rec),
                 lambda c, line: ready.set() if line.startswith("swarm record: run") else None,
-            )  # fmt: skip
+            )
             t_end = time.monotonic() + 60.0
             while not ready.wait(0.05):
                 if not recorder.alive() or time.monotonic() > t_end:
@@ -189,9 +201,13 @@ class Launcher:
 
 def summary_from_dict(d: dict) -> RunSummary:
     return RunSummary(
-        scenario=d["scenario"], solver=d["solver"], ticks=d["ticks"], wall_time_s=d["wall_time_s"],
-        min_separation_m=d["min_separation_m"], uavs=[UavMetrics(**u) for u in d["uavs"]],
-    )  # fmt: skip
+        scenario=d["scenario"],
+        solver=d["solver"],
+        ticks=d["ticks"],
+        wall_time_s=d["wall_time_s"],
+        min_separation_m=d["min_separation_m"],
+        uavs=[UavMetrics(**u) for u in d["uavs"]],
+    )
 
 
 def main(args: argparse.Namespace) -> int:

@@ -84,7 +84,7 @@ def uav_metrics(
 def min_separation(positions_m: np.ndarray) -> float:
     """Smallest distance between any two UAVs at any tick. positions_m : (K, N, 2) [m]
     (NaN where a UAV is absent)."""
-    k, n, _ = positions_m.shape
+    n = positions_m.shape[1]
     if n < 2:
         return float("inf")
     diff = positions_m[:, :, None, :] - positions_m[:, None, :, :]
@@ -100,7 +100,10 @@ def format_table(summary: RunSummary) -> str:
         f"scenario {summary.scenario}  solver {summary.solver}  ticks {summary.ticks}  "
         f"wall {summary.wall_time_s:.3f} s  min separation {summary.min_separation_m:.2f} m\n"
     )
-    cols = "uav  rms [m]   rms 2nd half [m]  final [m]   max u viol  iters p50/p99/max   solve p50/p99 [us]"
+    cols = (
+        "uav  rms [m]   rms 2nd half [m]  final [m]   max u viol  iters p50/p99/max"
+        "   solve p50/p99 [us]"
+    )
     lines = [head + cols]
     for u in summary.uavs:
         lines.append(

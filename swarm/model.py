@@ -58,9 +58,7 @@ def rk4_step(state: np.ndarray, v_mps: float, omega_radps: float, dt_s: float, s
     return s[0]
 
 
-def unicycle_exact(
-    state: np.ndarray, v_mps: float, omega_radps: float, t_s: float
-) -> np.ndarray:
+def unicycle_exact(state: np.ndarray, v_mps: float, omega_radps: float, t_s: float) -> np.ndarray:
     """Closed-form solution of eq 1 for constant (v, omega): a circular arc or a line.
 
     Used as the independent reference for the integrator. state : (3,) [m, m, rad].
@@ -76,7 +74,13 @@ def unicycle_exact(
 
 
 def apply_limits(
-    v_mps: np.ndarray, omega_radps: np.ndarray, v_min_mps: float, v_max_mps: float, omega_max_radps: float
+    v_mps: np.ndarray,
+    omega_radps: np.ndarray,
+    v_min_mps: float,
+    v_max_mps: float,
+    omega_max_radps: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Saturate speeds to the vehicle's physical envelope (SPEC §1). Shapes (N,)."""
-    return np.clip(v_mps, v_min_mps, v_max_mps), np.clip(omega_radps, -omega_max_radps, omega_max_radps)
+    return np.clip(v_mps, v_min_mps, v_max_mps), np.clip(
+        omega_radps, -omega_max_radps, omega_max_radps
+    )

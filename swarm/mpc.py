@@ -171,9 +171,24 @@ class MpcProblem:
         """Refill P, q, h for reference speeds [m/s, rad/s], e (3,) and u(k-1) (2,)."""
         w = self.wts
         fill_qp(
-            float(v_r), float(omega_r), w.dt_s, w.n_p, w.n_c, e, u_prev,
-            w.q_w, w.r_w, w.rho, w.u_min, w.u_max, w.du_min, w.du_max, self.P, self.q, self.h,
-        )  # fmt: skip
+            float(v_r),
+            float(omega_r),
+            w.dt_s,
+            w.n_p,
+            w.n_c,
+            e,
+            u_prev,
+            w.q_w,
+            w.r_w,
+            w.rho,
+            w.u_min,
+            w.u_max,
+            w.du_min,
+            w.du_max,
+            self.P,
+            self.q,
+            self.h,
+        )
 
     def objective(self, zeta: np.ndarray) -> float:
         """1/2 zeta' P zeta + q' zeta for zeta (n,)."""

@@ -143,13 +143,20 @@ class Waypoints:
     def at(self, t_s: float) -> np.ndarray:
         s = self.speed_mps * max(t_s, 0.0)
         last = len(self._pieces) - 1
-        for idx, (kind, p0, hd, length, kappa) in enumerate(self._pieces):
-            if s <= length or idx == last:  # the last leg extends straight on
+        for idx, piece in enumerate(self._pieces):
+            if s <= piece[3] or idx == last:  # the last leg extends straight on
                 break
-            s -= length
+            s -= piece[3]
+        kind, p0, hd, _, kappa = piece
         if kind == "line":
             return np.array(
-                [p0[0] + s * math.cos(hd), p0[1] + s * math.sin(hd), wrap_angle(hd), self.speed_mps, 0.0]
+                [
+                    p0[0] + s * math.cos(hd),
+                    p0[1] + s * math.sin(hd),
+                    wrap_angle(hd),
+                    self.speed_mps,
+                    0.0,
+                ]
             )
         th = hd + kappa * s
         r = 1.0 / kappa

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm import config as cfg
-from swarm.controller import ControlStep, Controller
+from swarm.controller import Controller, ControlStep
 from swarm.formation import PredecessorBuffer
 from swarm.metrics import RunSummary, min_separation, uav_metrics
 from swarm.trajectories import trajectory_of
@@ -58,9 +58,24 @@ class SimResult:
         """Write every array to one ``.npz`` (numpy) file."""
         arrays = {
             k: getattr(self, k)
-            for k in ("t_s", "pose", "ref", "err", "cmd", "applied", "d", "d_hat", "u", "u_c",
-                      "status", "iterations", "residual", "solve_time_s", "step_time_s")
-        }  # fmt: skip
+            for k in (
+                "t_s",
+                "pose",
+                "ref",
+                "err",
+                "cmd",
+                "applied",
+                "d",
+                "d_hat",
+                "u",
+                "u_c",
+                "status",
+                "iterations",
+                "residual",
+                "solve_time_s",
+                "step_time_s",
+            )
+        }
         if self.trace is not None:
             arrays["trace"] = self.trace
         np.savez_compressed(path, uav_ids=np.asarray(self.uav_ids), **arrays)
@@ -73,16 +88,26 @@ def summarize(res: SimResult) -> RunSummary:
     u_min, u_max = np.asarray(sc.mpc.u_min), np.asarray(sc.mpc.u_max)
     uavs = [
         uav_metrics(
-            uid, res.t_s, res.err[:, i, :2], res.u[:, i], u_min, u_max,
-            res.iterations[:, i], res.solve_time_s[:, i], sc.scenario.duration_s,
-        )  # fmt: skip
+            uid,
+            res.t_s,
+            res.err[:, i, :2],
+            res.u[:, i],
+            u_min,
+            u_max,
+            res.iterations[:, i],
+            res.solve_time_s[:, i],
+            sc.scenario.duration_s,
+        )
         for i, uid in enumerate(res.uav_ids)
     ]
     return RunSummary(
-        scenario=sc.scenario.name, solver=res.solver, ticks=len(res.t_s),
-        wall_time_s=res.wall_time_s, min_separation_m=min_separation(res.pose[:, :, :2]),
+        scenario=sc.scenario.name,
+        solver=res.solver,
+        ticks=len(res.t_s),
+        wall_time_s=res.wall_time_s,
+        min_separation_m=min_separation(res.pose[:, :, :2]),
         uavs=uavs,
-    )  # fmt: skip
+    )
 
 
 TickHook = Callable[[int, list[ControlStep], World], None]
@@ -108,9 +133,19 @@ def run(
     leader_ref = trajectory_of(sc)
 
     shape = (k_total, n)
-    out = {k: np.zeros((*shape, w)) for k, w in
-           (("ref", 5), ("err", 3), ("cmd", 2), ("applied", 2), ("d", 2), ("d_hat", 2),
-            ("u", 2), ("u_c", 2))}  # fmt: skip
+    out = {
+        k: np.zeros((*shape, w))
+        for k, w in (
+            ("ref", 5),
+            ("err", 3),
+            ("cmd", 2),
+            ("applied", 2),
+            ("d", 2),
+            ("d_hat", 2),
+            ("u", 2),
+            ("u_c", 2),
+        )
+    }
     status = np.zeros(shape, dtype=np.int32)
     iters = np.zeros(shape, dtype=np.int64)
     resid, solve_t, step_t = np.zeros(shape), np.zeros(shape), np.zeros(shape)
@@ -137,7 +172,11 @@ def run(
             out["ref"][k, i], out["err"][k, i] = st.ref, st.e
             out["u"][k, i], out["u_c"][k, i], out["d_hat"][k, i] = st.u, st.u_c, -st.d_hat
             status[k, i], iters[k, i] = st.qp.status.value, st.qp.iterations
-            resid[k, i], solve_t[k, i], step_t[k, i] = st.qp.residual, st.qp.solve_time_s, st.step_time_s
+            resid[k, i], solve_t[k, i], step_t[k, i] = (
+                st.qp.residual,
+                st.qp.solve_time_s,
+                st.step_time_s,
+            )
         out["cmd"][k] = cmds
         world.step(k, cmds)
         out["applied"][k], out["d"][k] = world.last_applied, world.last_d
@@ -147,10 +186,27 @@ def run(
         if progress is not None:
             progress(k + 1, k_total)
     res = SimResult(
-        sc, solver, ids, np.arange(k_total) * dt, pose, out["ref"], out["err"], out["cmd"],
-        out["applied"], out["d"], out["d_hat"], out["u"], out["u_c"], status, iters, resid,
-        solve_t, step_t, wall_time_s=time.perf_counter() - t_wall, trace=trace,
-    )  # fmt: skip
+        sc,
+        solver,
+        ids,
+        np.arange(k_total) * dt,
+        pose,
+        out["ref"],
+        out["err"],
+        out["cmd"],
+        out["applied"],
+        out["d"],
+        out["d_hat"],
+        out["u"],
+        out["u_c"],
+        status,
+        iters,
+        resid,
+        solve_t,
+        step_t,
+        wall_time_s=time.perf_counter() - t_wall,
+        trace=trace,
+    )
     res.summary = summarize(res)
     return res
 

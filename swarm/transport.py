@@ -15,6 +15,7 @@ An optional fault injector (``swarm.faults``) sits between the process and the w
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import threading
@@ -114,10 +115,8 @@ class Bus:
             entities, self._entities = self._entities, []
             self._publishers.clear()
         for ent in reversed(entities):
-            try:
+            with contextlib.suppress(Exception):  # gone with a dead session: nothing to release
                 ent.undeclare()
-            except Exception:  # already gone with a dead session: nothing to release
-                pass
         if self._session is not None:
             session, self._session = self._session, None
             session.close()
@@ -182,10 +181,8 @@ class Bus:
         with self._lock:
             if entity in self._entities:
                 self._entities.remove(entity)
-        try:
+        with contextlib.suppress(Exception):
             entity.undeclare()
-        except Exception:
-            pass
 
     # ------------------------------------------------------------------ queries
     def queryable(self, key_expr: str, handler: Callable[[bytes], bytes | None]) -> Any:

@@ -32,11 +32,17 @@ def disturbance_spec(sc: Scenario) -> DisturbanceSpec:
     """The :class:`DisturbanceSpec` of a scenario's ``[disturbance]`` table."""
     d = sc.disturbance
     return DisturbanceSpec(
-        model=d.model, d_max=d.d_max, constant=d.constant,
-        constant_alternating=d.constant_alternating, amplitude=d.amplitude,
-        freq_radps=d.freq_radps, phase_rad=d.phase_rad, phase_per_uav_rad=d.phase_per_uav_rad,
-        gust_start_s=d.gust_start_s, gust_duration_s=d.gust_duration_s,
-    )  # fmt: skip
+        model=d.model,
+        d_max=d.d_max,
+        constant=d.constant,
+        constant_alternating=d.constant_alternating,
+        amplitude=d.amplitude,
+        freq_radps=d.freq_radps,
+        phase_rad=d.phase_rad,
+        phase_per_uav_rad=d.phase_per_uav_rad,
+        gust_start_s=d.gust_start_s,
+        gust_duration_s=d.gust_duration_s,
+    )
 
 
 class World:
@@ -75,9 +81,12 @@ class World:
         vs = self.sc.vehicle
         d = self.disturbance.sample(k * self.sc.scenario.dt_s, np.asarray(self.uav_ids))
         v, w = apply_limits(
-            commands[:, 0] + d[:, 0], commands[:, 1] + d[:, 1],
-            vs.v_min_mps, vs.v_max_mps, vs.omega_max_radps,
-        )  # fmt: skip
+            commands[:, 0] + d[:, 0],
+            commands[:, 1] + d[:, 1],
+            vs.v_min_mps,
+            vs.v_max_mps,
+            vs.omega_max_radps,
+        )
         self.last_d = d
         self.last_applied = np.column_stack([v, w])
         rk4_step_all(self.states, v, w, self.sc.scenario.dt_s, self.sc.plant.rk4_substeps)

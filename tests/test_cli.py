@@ -13,7 +13,11 @@ from swarm.cli import build_parser
 
 def _swarm(*args: str, cwd=None) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "swarm.cli", *args], capture_output=True, text=True, timeout=300, cwd=cwd
+        [sys.executable, "-m", "swarm.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=cwd,
     )
 
 
@@ -21,7 +25,10 @@ def _swarm(*args: str, cwd=None) -> subprocess.CompletedProcess:
     "args, needle",
     [
         (["sim", "no-such"], "scenario: 'no-such' is not a file or a shipped scenario"),
-        (["sim", "paper", "--set", "mpc.horizon_predict=0"], "mpc.horizon_predict: got 0; allowed range"),
+        (
+            ["sim", "paper", "--set", "mpc.horizon_predict=0"],
+            "mpc.horizon_predict: got 0; allowed range",
+        ),
         (["sim", "paper", "--set", "observer.enabled=maybe"], "observer.enabled: got 'maybe'"),
         (["sim", "paper", "--set", "novalue"], "expected KEY=VALUE"),
         (["sim", "paper", "--set", "mpc.typo=1"], "mpc.typo: unknown key"),
@@ -60,9 +67,18 @@ def test_sim_json_summary(tmp_path):
     data = json.loads(js.read_text())
     assert set(data) >= {"scenario", "solver", "ticks", "wall_time_s", "min_separation_m", "uavs"}
     assert data["ticks"] == 400 and len(data["uavs"]) == 3
-    keys = {"id", "rms_error_m", "rms_error_second_half_m", "final_error_m", "max_u_violation",
-            "solver_iterations_p50", "solver_iterations_p99", "solver_iterations_max",
-            "solve_time_p50_s", "solve_time_p99_s"}  # fmt: skip
+    keys = {
+        "id",
+        "rms_error_m",
+        "rms_error_second_half_m",
+        "final_error_m",
+        "max_u_violation",
+        "solver_iterations_p50",
+        "solver_iterations_p99",
+        "solver_iterations_max",
+        "solve_time_p50_s",
+        "solve_time_p99_s",
+    }
     assert all(set(u) >= keys for u in data["uavs"])
     assert all(u["rms_error_second_half_m"] < 0.01 for u in data["uavs"])
     assert "scenario paper" in out.stdout  # the table

@@ -53,7 +53,9 @@ def test_bad_values_name_the_field(text, needle):
 
 
 def test_overrides():
-    sc = config.load("paper", ["observer.enabled=false", "disturbance.model=constant", "mpc.rho=[1.0, 2.0]"])
+    sc = config.load(
+        "paper", ["observer.enabled=false", "disturbance.model=constant", "mpc.rho=[1.0, 2.0]"]
+    )
     assert sc.observer.enabled is False
     assert sc.disturbance.model == "constant"
     assert sc.mpc.rho == (1.0, 2.0)
@@ -61,7 +63,7 @@ def test_overrides():
     assert again == sc
     with pytest.raises(ConfigError, match="expected KEY=VALUE"):
         config.load("paper", ["observer.enabled"])
-    with pytest.raises(ConfigError, match="solver.tol: got 5.0"):
+    with pytest.raises(ConfigError, match=r"solver\.tol: got 5\.0"):
         config.load("paper", ["solver.tol=5.0"])
 
 

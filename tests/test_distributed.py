@@ -26,7 +26,10 @@ def _summary(proc, timeout_s: float) -> dict:
 
 def _agents(endpoint: str, run_id: str, n: int, *extra: str):
     roles = ["leader"] + ["follower"] * (n - 1)
-    return [start("agent", "--role", r, "--connect", endpoint, "--run-id", run_id, *extra) for r in roles]
+    return [
+        start("agent", "--role", r, "--connect", endpoint, "--run-id", run_id, *extra)
+        for r in roles
+    ]
 
 
 def _wait_all(procs, timeout_s: float = 20.0) -> list[int]:
@@ -42,7 +45,9 @@ def _wait_all(procs, timeout_s: float = 20.0) -> list[int]:
 
 def test_lockstep_reproduces_in_process_sim(router, tmp_path):
     traj = tmp_path / "traj.npz"
-    plant = start("plant", "paper", "--connect", router, "--run-id", "repro", "--trajectory", str(traj))
+    plant = start(
+        "plant", "paper", "--connect", router, "--run-id", "repro", "--trajectory", str(traj)
+    )
     agents = _agents(router, "repro", 3)
     summary = _summary(plant, 120)
     assert _wait_all(agents) == [0, 0, 0]
@@ -54,13 +59,17 @@ def test_lockstep_reproduces_in_process_sim(router, tmp_path):
     for u, r in zip(summary["uavs"], ref.summary.uavs, strict=True):
         assert u["id"] == r.id
         assert u["rms_error_m"] == pytest.approx(r.rms_error_m, rel=1e-9)
-        assert u["rms_error_second_half_m"] == pytest.approx(r.rms_error_second_half_m, rel=1e-6, abs=1e-12)
+        assert u["rms_error_second_half_m"] == pytest.approx(
+            r.rms_error_second_half_m, rel=1e-6, abs=1e-12
+        )
     assert summary["min_separation_m"] == pytest.approx(ref.summary.min_separation_m, rel=1e-9)
 
 
 def test_up_with_ten_followers_converges(tmp_path):
     out = tmp_path / "up.json"
-    proc = start("up", "paper", "--followers", "10", "--no-record", "--json", str(out), "--timeout", "240")
+    proc = start(
+        "up", "paper", "--followers", "10", "--no-record", "--json", str(out), "--timeout", "240"
+    )
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err[-3000:]
     summary = json.loads(out.read_text())
@@ -74,9 +83,20 @@ def test_join_and_sigkill_mid_run_relinks(router):
     # Real time at 20x: 200 s of flight in 10 s of wall time, so there is a "mid-run".
     run_id = "members"
     plant = start(
-        "plant", "paper", "--set", "fleet.count=4", "--connect", router, "--run-id", run_id,
-        "--realtime", "--speed", "20", "--departure-grace", "0.3",
-    )  # fmt: skip
+        "plant",
+        "paper",
+        "--set",
+        "fleet.count=4",
+        "--connect",
+        router,
+        "--run-id",
+        run_id,
+        "--realtime",
+        "--speed",
+        "20",
+        "--departure-grace",
+        "0.3",
+    )
     agents = _agents(router, run_id, 4)
     topologies = []
     with Bus(connect=[router]) as bus:
@@ -112,7 +132,9 @@ def test_join_and_sigkill_mid_run_relinks(router):
 
 def test_malformed_payloads_are_counted_and_dropped(router):
     run_id = "garbage"
-    plant = start("plant", "paper", "--connect", router, "--run-id", run_id, "--set", "scenario.duration_s=60")
+    plant = start(
+        "plant", "paper", "--connect", router, "--run-id", run_id, "--set", "scenario.duration_s=60"
+    )
     agents = _agents(router, run_id, 3)
     stop_flag = threading.Event()
     sent = {"n": 0}
@@ -120,9 +142,14 @@ def test_malformed_payloads_are_counted_and_dropped(router):
     def saboteur():
         with Bus(connect=[router]) as bus:
             rng = np.random.default_rng(0)
-            topics = [keys.command_key(run_id, 1), keys.measurement_key(run_id, 1),
-                      keys.state_key(run_id, 1), keys.topology_key(run_id), keys.summary_key(run_id),
-                      keys.telemetry_key(run_id, 2)]  # fmt: skip
+            topics = [
+                keys.command_key(run_id, 1),
+                keys.measurement_key(run_id, 1),
+                keys.state_key(run_id, 1),
+                keys.topology_key(run_id),
+                keys.summary_key(run_id),
+                keys.telemetry_key(run_id, 2),
+            ]
             while not stop_flag.is_set():
                 for t in topics:
                     bus.put(t, rng.bytes(int(rng.integers(0, 64))))
@@ -147,14 +174,26 @@ def test_malformed_payloads_are_counted_and_dropped(router):
 
 
 def test_plant_without_agents_fails_clearly(router):
-    plant = start("plant", "paper", "--connect", router, "--run-id", "lonely", "--join-timeout", "1")
+    plant = start(
+        "plant", "paper", "--connect", router, "--run-id", "lonely", "--join-timeout", "1"
+    )
     _, err = plant.communicate(timeout=30)
     assert plant.returncode == 3
     assert "only 0 of 3 agents joined" in err
 
 
 def test_agent_without_plant_fails_clearly(router):
-    agent = start("agent", "--role", "leader", "--connect", router, "--run-id", "noplant", "--join-timeout", "1")
+    agent = start(
+        "agent",
+        "--role",
+        "leader",
+        "--connect",
+        router,
+        "--run-id",
+        "noplant",
+        "--join-timeout",
+        "1",
+    )
     _, err = agent.communicate(timeout=30)
     assert agent.returncode == 2
     assert "no plant answered" in err

@@ -9,17 +9,23 @@ def test_sinusoid_matches_spec_formula():
     for t in (0.0, 7.5, 100.0):
         d = dist.sample(t, np.array([1, 2, 3]))
         for i, row in zip((1, 2, 3), d, strict=True):
-            assert np.allclose(row, 0.1 * np.array([np.sin(0.1 * t + 1.3 * i), np.sin(0.2 * t + 0.7 + 2.1 * i)]))
+            assert np.allclose(
+                row, 0.1 * np.array([np.sin(0.1 * t + 1.3 * i), np.sin(0.2 * t + 0.7 + 2.1 * i)])
+            )
 
 
 def test_constant_alternates_along_the_chain():
-    d = Disturbance(DisturbanceSpec(model="constant"), np.random.default_rng(0)).sample(3.0, np.array([1, 2, 3]))
+    d = Disturbance(DisturbanceSpec(model="constant"), np.random.default_rng(0)).sample(
+        3.0, np.array([1, 2, 3])
+    )
     assert np.allclose(d, [[0.1, -0.1], [-0.1, 0.1], [0.1, -0.1]])
 
 
 @pytest.mark.parametrize("model", ["none", "constant", "sinusoid", "random", "gust"])
 def test_bounded_by_d_max(model):
-    spec = DisturbanceSpec(model=model, amplitude=(0.5, 0.5), constant=(0.4, 0.4), d_max=(0.1, 0.05))
+    spec = DisturbanceSpec(
+        model=model, amplitude=(0.5, 0.5), constant=(0.4, 0.4), d_max=(0.1, 0.05)
+    )
     dist = Disturbance(spec, np.random.default_rng(3))
     for t in np.arange(0, 100, 0.5):
         d = dist.sample(t, np.arange(1, 6))
@@ -37,7 +43,9 @@ def test_random_is_seeded_and_independent_of_fleet():
 
 
 def test_gust_shape():
-    spec = DisturbanceSpec(model="gust", amplitude=(0.1, 0.0), gust_start_s=10.0, gust_duration_s=4.0)
+    spec = DisturbanceSpec(
+        model="gust", amplitude=(0.1, 0.0), gust_start_s=10.0, gust_duration_s=4.0
+    )
     dist = Disturbance(spec, np.random.default_rng(0))
     assert dist.sample(9.0, np.array([1]))[0, 0] == 0.0
     assert np.isclose(dist.sample(12.0, np.array([1]))[0, 0], 0.1)  # peak at mid-gust
@@ -46,5 +54,5 @@ def test_gust_shape():
 
 
 def test_unknown_model_rejected():
-    with pytest.raises(ValueError, match="disturbance.model"):
+    with pytest.raises(ValueError, match=r"disturbance\.model"):
         Disturbance(DisturbanceSpec(model="storm"), np.random.default_rng(0))

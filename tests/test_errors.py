@@ -19,7 +19,9 @@ def test_tracking_error_hand_values():
 
 def _error_rate(e, v_r, w_r, v, w):
     """Eq 3, the nonlinear error dynamics."""
-    return np.array([w * e[1] - v + v_r * math.cos(e[2]), -w * e[0] + v_r * math.sin(e[2]), w_r - w])
+    return np.array(
+        [w * e[1] - v + v_r * math.cos(e[2]), -w * e[0] + v_r * math.sin(e[2]), w_r - w]
+    )
 
 
 def test_linearisation_is_the_jacobian_at_omega_r():
@@ -27,6 +29,7 @@ def test_linearisation_is_the_jacobian_at_omega_r():
     a_bar, b_bar = discrete_error_model(v_r, w_r, dt)
     a = (a_bar - np.eye(3)) / dt
     b = b_bar / dt
+
     # Jacobian of eq 3 in (e, u) at e = 0, u = 0 (v = v_r, w = w_r), by central differences.
     def f(e, u):
         v = v_r * math.cos(e[2]) - u[0]
@@ -34,8 +37,18 @@ def test_linearisation_is_the_jacobian_at_omega_r():
         return _error_rate(e, v_r, w_r, v, w)
 
     h = 1e-6
-    ja = np.column_stack([(f(h * np.eye(3)[i], np.zeros(2)) - f(-h * np.eye(3)[i], np.zeros(2))) / (2 * h) for i in range(3)])
-    jb = np.column_stack([(f(np.zeros(3), h * np.eye(2)[i]) - f(np.zeros(3), -h * np.eye(2)[i])) / (2 * h) for i in range(2)])
+    ja = np.column_stack(
+        [
+            (f(h * np.eye(3)[i], np.zeros(2)) - f(-h * np.eye(3)[i], np.zeros(2))) / (2 * h)
+            for i in range(3)
+        ]
+    )
+    jb = np.column_stack(
+        [
+            (f(np.zeros(3), h * np.eye(2)[i]) - f(np.zeros(3), -h * np.eye(2)[i])) / (2 * h)
+            for i in range(2)
+        ]
+    )
     assert np.allclose(a, ja, atol=1e-6)
     assert np.allclose(b, jb, atol=1e-6)
     assert np.allclose(a, [[0, w_r, 0], [-w_r, 0, v_r], [0, 0, 0]])

@@ -20,7 +20,9 @@ def test_closed_form_hand_values():
     s = unicycle_exact(np.zeros(3), 10.0 * math.pi / 2, math.pi / 2, 1.0)
     assert np.allclose(s, [10.0, 10.0, math.pi / 2])
     # Straight line.
-    assert np.allclose(unicycle_exact(np.array([0, 0, math.pi / 2]), 2.0, 0.0, 3.0), [0, 6, math.pi / 2])
+    assert np.allclose(
+        unicycle_exact(np.array([0, 0, math.pi / 2]), 2.0, 0.0, 3.0), [0, 6, math.pi / 2]
+    )
 
 
 def test_wrap_angle_range():

@@ -15,10 +15,19 @@ from swarm.mpc import (
 
 def _weights(n_p=5, n_c=5, **kw):
     base = dict(
-        n_p=n_p, n_c=n_c, dt_s=0.5, q_w=np.full(3, 5.0), r_w=np.ones(2), rho=np.full(2, 10.0),
-        u_min=np.array([-30, -math.pi / 4]), u_max=np.array([30, math.pi / 4]),
-        du_min=np.array([-5, -math.pi / 10]), du_max=np.array([5, math.pi / 10]),
-        v1max=np.full(2, 0.5), v2max=np.full(2, 0.1), eps_max=1.0,
+        n_p=n_p,
+        n_c=n_c,
+        dt_s=0.5,
+        q_w=np.full(3, 5.0),
+        r_w=np.ones(2),
+        rho=np.full(2, 10.0),
+        u_min=np.array([-30, -math.pi / 4]),
+        u_max=np.array([30, math.pi / 4]),
+        du_min=np.array([-5, -math.pi / 10]),
+        du_max=np.array([5, math.pi / 10]),
+        v1max=np.full(2, 0.5),
+        v2max=np.full(2, 0.1),
+        eps_max=1.0,
     )
     base.update(kw)
     return MpcWeights(**base)

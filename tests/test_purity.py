@@ -9,10 +9,27 @@ import pytest
 
 SWARM = Path(__file__).resolve().parents[1] / "swarm"
 CORE = [
-    "model", "errors", "mpc", "observer", "reference", "trajectories", "disturbance", "config",
-    "formation", "world", "controller", "metrics", "sim", "qp", "dnn", "pdnn", "exact",
-    "solvers", "messages", "keys",
-]  # fmt: skip
+    "model",
+    "errors",
+    "mpc",
+    "observer",
+    "reference",
+    "trajectories",
+    "disturbance",
+    "config",
+    "formation",
+    "world",
+    "controller",
+    "metrics",
+    "sim",
+    "qp",
+    "dnn",
+    "pdnn",
+    "exact",
+    "solvers",
+    "messages",
+    "keys",
+]
 FORBIDDEN = ("zenoh", "rerun", "mcap", "mcap_protobuf")
 
 

@@ -58,7 +58,7 @@ def test_network_closed_loop_matches_exact_solver(runs, solver):
 def test_collect_qps_returns_closed_loop_qps():
     qps = sim.collect_qps("paper")
     assert len(qps) == 400 * 3
-    P, q, G, h, lb, ub = qps[0]
+    P, _, G, h, _, _ = qps[0]
     assert P.shape == (12, 12) and G.shape == (40, 12) and h.shape == (40,)
 
 
