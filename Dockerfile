@@ -38,6 +38,8 @@ print("\n".join(m["build-system"]["requires"]), file=open("/tmp/buildreqs.txt", 
 # .dockerignore cannot drop docker/wheels/ (the deps stage needs it), so the source tree
 # is trimmed here and only the trimmed copy reaches the final image.
 FROM ${BASE_IMAGE} AS source
+# Labelled so that docker/build-image.sh can prune the stale copies (~400 MB each).
+LABEL org.swarm.stage=source
 COPY . /src
 RUN rm -rf /src/docker
 

@@ -12,6 +12,9 @@ here="$(dirname "${BASH_SOURCE[0]}")"
 source "$here/common.sh"
 
 start=$SECONDS
+# The image this tag names now: replaced by the build, it would linger as a dangling
+# 1.5 GB image on every rebuild; removed below (that one only: the build cache stays).
+previous="$(docker image inspect -f '{{.Id}}' "$SWARM_IMAGE" 2>/dev/null || true)"
 "$here/build-base.sh"
 "$here/fetch-wheels.sh"
 log "building $SWARM_IMAGE from $SWARM_BASE_IMAGE"
@@ -25,4 +28,13 @@ if ! docker build --build-arg BASE_IMAGE="$SWARM_BASE_IMAGE" -t "$SWARM_IMAGE" "
     log "build failed; full log: $build_log"
     exit 1
 fi
+current="$(docker image inspect -f '{{.Id}}' "$SWARM_IMAGE")"
+if [[ -n "$previous" && "$previous" != "$current" ]]; then
+    docker image rm "$previous" >/dev/null 2>&1 || true  # still used by a container: keep
+fi
+# Each source change leaves the previous "source" stage (the context, wheels included)
+# behind, untagged: keep the newest (the build cache of an unchanged tree), drop the rest.
+docker images --filter dangling=true --filter label=org.swarm.stage=source \
+        --format '{{.CreatedAt}}\t{{.ID}}' | sort -r | tail -n +2 | cut -f2 \
+    | xargs -r docker image rm >/dev/null 2>&1 || true
 log "image $SWARM_IMAGE ready in $((SECONDS - start)) s"
