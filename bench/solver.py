@@ -9,11 +9,14 @@ Sections, every backend timed on the same QP in the same loop (order rotated per
   2. hard   — MPC-structured QPs (swarm.qp.mpc_qp) with tight bounds and large tracking
               errors (many active rows), cold start (warm state reset) per QP;
   3. random — dense random strictly convex QPs of several sizes, cold start.
-Backends: "dnn", "pdnn" (with polish), "daqp" = daqp.Model update + solve called directly
-(the fastest way to call daqp from Python; no certificate inside the timing), "exact"
-= our certified daqp adapter, "osqp" (eps 1e-9, polish). Time is perf_counter_ns around
-the update + solve calls (setup excluded); one untimed warm-up pass first. Objective gap
-|J − J_daqp| / (1 + |J_daqp|); residual = swarm.qp.kkt_residual (original coordinates).
+Backends: "dnn", "pdnn" (with polish), "daqp" = daqp.Model update + solve, "daqp1" =
+one-shot daqp.solve() per QP (measured the faster of the two here, so the ratios are
+against it; "×Model" against daqp.Model), both called directly without a certificate
+inside the timing; "exact" = our certified daqp adapter; "osqp" (eps 1e-9, polish).
+Time is perf_counter_ns around the update + solve calls (setup excluded unless the QP's G
+changes); one untimed warm-up pass first, then --repeat passes, per-QP minimum (the
+passes do identical work, the minimum removes preemption by other processes). Objective
+gap |J − J_daqp| / (1 + |J_daqp|); residual = swarm.qp.kkt_residual (original coords).
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 from swarm.qp import kkt_residual, mpc_qp, random_qp
 from swarm.solvers import make_solver
 
-BACKENDS = ("dnn", "pdnn", "daqp", "exact", "osqp")
+BACKENDS = ("dnn", "pdnn", "daqp", "daqp1", "exact", "osqp")
 
 
 @contextlib.contextmanager
@@ -88,6 +91,31 @@ class RawDaqp:
         return self.model.solve()
 
 
+class OneShotDaqp(RawDaqp):
+    """daqp.solve() called afresh each tick (no workspace reuse, no warm start)."""
+
+    def setup(self, P, q, G, h, lb, ub) -> None:
+        self.bu[: self.n], self.bu[self.n :], self.bl[: self.n] = ub, h, lb
+        self.P, self.q, self.G = P, q, G
+
+    def update(self, P, q, h, lb=None, ub=None) -> None:
+        self.P, self.q = P, q
+        self.bu[self.n :] = h
+        if ub is not None:
+            self.bu[: self.n] = ub
+        if lb is not None:
+            self.bl[: self.n] = lb
+
+    def cold(self) -> None:
+        pass
+
+    def solve(self, y0=None):
+        import daqp
+
+        return daqp.solve(self.P, self.q, self.G, self.bu, self.bl,
+                          primal_tol=min(1e-6, 0.01 * self.tol))  # fmt: skip
+
+
 def _unpack_raw(out, n: int, m: int):
     x, _fval, flag, info = out
     lam = np.asarray(info["lam"], dtype=float)
@@ -123,7 +151,9 @@ def run_section(
     n_c = max(1, (n - 2) // 2)
 
     def make(name: str):
-        return RawDaqp(n, m, tol) if name == "daqp" else make_solver(name, n, m, tol=tol)
+        if name in ("daqp", "daqp1"):
+            return (RawDaqp if name == "daqp" else OneShotDaqp)(n, m, tol)
+        return make_solver(name, n, m, tol=tol)
 
     rec: dict[str, dict[str, list]] = {}
     times = {b: np.full((repeat, len(qps)), np.inf) for b in backends}
@@ -146,7 +176,7 @@ def run_section(
                         t1 = t0 = 0  # first QP of a stream: setup, not timed
                     ready[b][k] = True
                 elif mode == "cold":
-                    s.cold() if b == "daqp" else getattr(s, "reset", lambda: None)()
+                    s.cold() if b in ("daqp", "daqp1") else getattr(s, "reset", lambda: None)()
                     y0 = None if b == "osqp" else np.zeros(m)
                     t0 = time.perf_counter_ns()
                     s.update(P=P, q=q, h=h, lb=lb, ub=ub)
@@ -158,7 +188,7 @@ def run_section(
                     s.update(P=P, q=q, h=h)
                     out = s.solve(y0=y0)
                     t1 = time.perf_counter_ns()
-                if b == "daqp":
+                if b in ("daqp", "daqp1"):
                     x, y, ylb, yub, it, ok = _unpack_raw(out, n, m)
                 else:
                     x, y, ylb, yub = out.x, out.y, out.y_lb, out.y_ub
@@ -183,10 +213,12 @@ def run_section(
     return rec
 
 
-def summarize(rec: dict, ref: str = "daqp") -> dict:
-    """Per-backend statistics and ratios vs the reference backend (same run)."""
-    jr = np.asarray(rec[ref]["J"])
+def summarize(rec: dict, ref: str = "daqp1") -> dict:
+    """Per-backend statistics and time ratios (same run) vs the faster daqp call, the
+    one-shot daqp.solve ("ratio_*"), and vs the daqp.Model path ("ratio_model_*")."""
+    jr = np.asarray(rec["daqp"]["J"])
     tr = np.asarray(rec[ref]["t_us"])
+    tm = np.asarray(rec["daqp"]["t_us"])
     out = {}
     for b, r in rec.items():
         t = np.asarray(r["t_us"])
@@ -207,9 +239,10 @@ def summarize(rec: dict, ref: str = "daqp") -> dict:
                 np.max(np.asarray(r["res"])[np.asarray(r["ok"])], initial=0.0)
             ),
         }
-        st["ratio_median"] = st["t_median_us"] / float(np.median(tr))
-        st["ratio_p99"] = st["t_p99_us"] / float(np.percentile(tr, 99))
-        st["ratio_max"] = st["t_max_us"] / float(tr.max())
+        for key, tref in (("", tr), ("_model", tm)):
+            st[f"ratio{key}_median"] = st["t_median_us"] / float(np.median(tref))
+            st[f"ratio{key}_p99"] = st["t_p99_us"] / float(np.percentile(tref, 99))
+            st[f"ratio{key}_max"] = st["t_max_us"] / float(tref.max())
         out[b] = st
     return out
 
@@ -217,14 +250,16 @@ def summarize(rec: dict, ref: str = "daqp") -> dict:
 def print_table(title: str, stats: dict) -> None:
     print(f"\n## {title}")
     hdr = (f"{'backend':8s} {'solved':>9s} {'med µs':>8s} {'p99 µs':>9s} {'max µs':>10s} "
-           f"{'×daqp med/p99/max':>20s} {'iters med/p99/max':>20s} {'gap max':>9s} "
+           f"{'×daqp1 med/p99/max':>20s} {'×Model med':>10s} {'iters med/p99/max':>18s} "
+           f"{'gap max':>9s} "
            f"{'KKT max':>9s}")  # fmt: skip
     print(hdr)
     for b, s in stats.items():
         ratios = f"{s['ratio_median']:.2f}/{s['ratio_p99']:.2f}/{s['ratio_max']:.2f}"
         iters = f"{s['it_median']:.0f}/{s['it_p99']:.0f}/{s['it_max']:.0f}"
         print(f"{b:8s} {s['solved']:>4d}/{s['n']:<4d} {s['t_median_us']:8.1f} "
-              f"{s['t_p99_us']:9.1f} {s['t_max_us']:10.1f} {ratios:>20s} {iters:>20s} "
+              f"{s['t_p99_us']:9.1f} {s['t_max_us']:10.1f} {ratios:>20s} "
+              f"{s['ratio_model_median']:10.2f} {iters:>18s} "
               f"{s['gap_max']:9.1e} {s['residual_max']:9.1e}")  # fmt: skip
 
 

@@ -13,10 +13,15 @@ swarm/dnn.py — x = L⁻ᵀx̂ with P = LLᵀ, every constraint (G rows and fin
 unit-norm row of Dₙx̂ <= dₙ — so H = [[I, Dₙᵀ], [−Dₙ, 0]] and Ω = ℝⁿ × [0, ∞)^R. The
 result, the residual and the recorded trajectory are in the original coordinates.
 
-Optionally (``polish=True``, default) the rows whose projected multiplier is positive,
-once unchanged for K iterations, are polished exactly (swarm.dnn.try_polish) and the
-result kept only if its full KKT residual is <= tol. ``polish=False`` is the plain
-network of the paper. SOLVED is only reported with residual <= tol.
+Optionally (``polish=True``, default) the rows whose projected multiplier max(0, λ −
+slack) is positive, once unchanged for K = 3 iterations, are polished exactly with the
+same certified, corrected polish as the dual network (swarm.dnn.try_polish) and the result
+kept only if its full KKT residual is <= tol. ``polish=False`` is the plain network of the
+paper. SOLVED is only reported with residual <= tol (original coordinates).
+
+The network converges slowly on ill-conditioned active sets (SPEC §6: p99 ≈ 1,300, worst
+≈ 22,000 iterations on the paper scenario); it is kept for fidelity to the paper and for
+its state trajectory (Fig 9). The default solver is the dual network (swarm/dnn.py).
 """
 
 from __future__ import annotations
@@ -26,8 +31,22 @@ import time
 import numpy as np
 from numba import njit
 
-from swarm.dnn import (
+from swarm.dnn import _fail_outputs, active_hash, remember, try_polish
+from swarm.qp import (
+    INFEASIBLE,
+    MAX_ITER,
+    NUMERICAL,
+    SOLVED,
+    QPResult,
+    bwd_solve,
+    check_vector,
+    kkt_residual_nb,
+    objective_nb,
+    validate_qp,
+)
+from swarm.solvers import (
     F_BETA,
+    F_ITERS,
     F_OBJ,
     F_RES,
     F_STEP,
@@ -44,24 +63,14 @@ from swarm.dnn import (
     I_RECORD,
     I_USE_POLISH,
     I_XGIVEN,
-    INFEASIBLE,
-    MAX_ITER,
-    NUMERICAL,
-    SOLVED,
-    _fail_outputs,
+    WorkspaceSolver,
     _int_views,
     _views,
-    _WorkspaceSolver,
-    active_hash,
-    bwd_solve,
     ensure_rows,
     has_impossible_row,
     prepare,
-    remember,
-    try_polish,
     unscale,
 )
-from swarm.qp import QPResult, check_vector, kkt_residual_nb, objective_nb, validate_qp
 
 __all__ = ["PrimalDualNetworkSolver", "solve_pdnn", "solve_with_trajectory"]
 
@@ -107,6 +116,7 @@ def pdnn_kernel(fw, iw, traj):
     gamma = info[F_STEP]
     beta = info[F_BETA]
     iw[I_ITERS] = 0
+    info[F_ITERS] = 0.0
     iw[I_POLISH] = 0
     info[F_RES] = np.inf
     info[F_OBJ] = np.nan
@@ -114,7 +124,7 @@ def pdnn_kernel(fw, iw, traj):
     if st >= 0:
         _fail_outputs(x, y, ylb, yub, ywarm, n, m)
         return st
-    ensure_rows(G, h, lb, ub, L, iw, n, m, Dn, s, dn, rvar, rsgn, pat, tmp)
+    ensure_rows(G, h, lb, ub, L, iw, n, m, Dn, s, dn, rvar, rsgn, pat, tmp, ywarm)
     R = iw[I_R]
     if has_impossible_row(Dn, dn, rsgn, R, n):
         _fail_outputs(x, y, ylb, yub, ywarm, n, m)
@@ -245,6 +255,7 @@ def pdnn_kernel(fw, iw, traj):
             lam[r] -= alpha * dl[r]
         it += 1
     iw[I_ITERS] = it
+    info[F_ITERS] = it
     iw[I_NREC] = nrec
     if status == NUMERICAL:
         _fail_outputs(x, y, ylb, yub, ywarm, n, m)
@@ -264,7 +275,7 @@ def pdnn_kernel(fw, iw, traj):
     return status
 
 
-class PrimalDualNetworkSolver(_WorkspaceSolver):
+class PrimalDualNetworkSolver(WorkspaceSolver):
     """SPEC §6 network with the setup/update/solve lifecycle (see DualNetworkSolver).
 
     ``gamma`` in (0, 2) scales the adaptive step; ``polish`` enables the certified

@@ -52,7 +52,8 @@ class QPStatus(enum.Enum):
     INVALID_INPUT = 4
 
 
-# Integer codes used inside numba kernels, indexed like QPStatus values.
+# Integer codes used inside numba kernels (= QPStatus.value) and their enum.
+SOLVED, MAX_ITER, INFEASIBLE, NUMERICAL, INVALID = 0, 1, 2, 3, 4
 STATUS_BY_CODE = (
     QPStatus.SOLVED,
     QPStatus.MAX_ITER,
@@ -361,6 +362,84 @@ def objective_nb(P, q, x):
             t += P[i, j] * x[j]
         acc += x[i] * (0.5 * t + q[i])
     return acc
+
+
+# ---------------------------------------------------------------------------------------
+# Small dense kernels shared by the compiled backends
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def cholesky(P, L, n):
+    """Lower Cholesky P = LLᵀ in place of L; False if P is not (numerically) SPD."""
+    for j in range(n):
+        d = P[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 1e-300:  # also rejects NaN
+            return False
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            a = P[i, j]
+            for k in range(j):
+                a -= L[i, k] * L[j, k]
+            L[i, j] = a / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def fwd_solve(L, b, out, n):
+    """out = L⁻¹ b (L lower triangular)."""
+    for i in range(n):
+        a = b[i]
+        for k in range(i):
+            a -= L[i, k] * out[k]
+        out[i] = a / L[i, i]
+
+
+@njit(cache=True)
+def bwd_solve(L, b, out, n):
+    """out = L⁻ᵀ b (L lower triangular)."""
+    for i in range(n - 1, -1, -1):
+        a = b[i]
+        for k in range(i + 1, n):
+            a -= L[k, i] * out[k]
+        out[i] = a / L[i, i]
+
+
+@njit(cache=True)
+def check_data(P, q, G, h, lb, ub, check_matrices):
+    """Value checks (shapes were checked in Python): returns -1 if fine, else a status."""
+    n = q.shape[0]
+    m = h.shape[0]
+    if check_matrices:
+        for i in range(n):
+            for j in range(n):
+                if not np.isfinite(P[i, j]):
+                    return INVALID
+                # SPEC §6 needs a symmetric P (the Cholesky reads its lower triangle).
+                if abs(P[i, j] - P[j, i]) > 1e-10 * (abs(P[i, i]) + abs(P[j, j])):
+                    return INVALID
+        for r in range(m):
+            for j in range(n):
+                if not np.isfinite(G[r, j]):
+                    return INVALID
+    for i in range(n):
+        if not np.isfinite(q[i]) or lb[i] != lb[i] or ub[i] != ub[i]:
+            return INVALID
+    for r in range(m):
+        if h[r] != h[r]:
+            return INVALID
+    for i in range(n):
+        if lb[i] > ub[i] or lb[i] == np.inf or ub[i] == -np.inf:
+            return INFEASIBLE
+    for r in range(m):
+        if h[r] == -np.inf:
+            return INFEASIBLE
+    return -1
 
 
 # ---------------------------------------------------------------------------------------

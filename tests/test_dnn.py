@@ -219,3 +219,14 @@ def test_problems_without_rows_or_bounds():
     res = solve_qp(P, q, lb=np.zeros(6), ub=np.full(6, 0.1))
     _, j_ref = quadprog_ref(P, q, np.zeros((0, 6)), np.zeros(0), np.zeros(6), np.full(6, 0.1))
     assert res.solved and abs(res.objective - j_ref) <= 1e-6 * (1 + abs(j_ref))
+
+
+def test_workspace_layout_matches_the_kernel_views():
+    from swarm.solvers import FIELDS, K_INFO, _views, make_workspace
+
+    fw, iw, named = make_workspace(5, 7)
+    kernel = _views(fw, iw, 5, 7)
+    assert len(kernel) == len(FIELDS) and [f[0] for f in FIELDS].index("info") == K_INFO
+    for (name, _, _), arr in zip(FIELDS, kernel, strict=True):
+        assert arr.shape == named[name].shape and np.shares_memory(arr, named[name])
+        assert arr.ctypes.data == named[name].ctypes.data
