@@ -54,7 +54,7 @@ class _ExactBase:
         self._work = np.zeros(self.n)
         self._ready = False
 
-    def _load(self, P, q, G, h, lb, ub) -> None:
+    def _load(self, P, q, G, h, lb, ub) -> None:  # shapes as in swarm.qp.validate_qp
         P, q, G, h, lb, ub = validate_qp(P, q, G, h, lb, ub, m_rows=self.m)
         if P.shape != (self.n, self.n):
             raise ValueError(f"P must have shape (n, n) = {(self.n, self.n)}; got {P.shape}")
@@ -118,7 +118,15 @@ class DaqpSolver(_ExactBase):
         self._bl[:n] = self._lb
         self._bl[n:] = -np.inf
 
-    def setup(self, P, q, G=None, h=None, lb=None, ub=None) -> None:
+    def setup(
+        self,
+        P: np.ndarray,
+        q: np.ndarray,
+        G: np.ndarray | None = None,
+        h: np.ndarray | None = None,
+        lb: np.ndarray | None = None,
+        ub: np.ndarray | None = None,
+    ) -> None:
         """Load the QP (shapes as in swarm.qp.validate_qp) and build daqp's workspace."""
         self._load(P, q, G, h, lb, ub)
         self._bounds()
@@ -130,8 +138,15 @@ class DaqpSolver(_ExactBase):
         self._model.settings = {"primal_tol": min(1e-6, 0.01 * self.tol)}
         self._setup_flag = flag
 
-    def update(self, P=None, q=None, h=None, lb=None, ub=None) -> None:
-        """Replace some data (same shapes); daqp keeps its factorisation/working set."""
+    def update(
+        self,
+        P: np.ndarray | None = None,
+        q: np.ndarray | None = None,
+        h: np.ndarray | None = None,
+        lb: np.ndarray | None = None,
+        ub: np.ndarray | None = None,
+    ) -> None:
+        """Replace some data (same shapes); daqp keeps its working set."""
         self._store(P, q, h, lb, ub)
         kw: dict[str, np.ndarray] = {}
         if P is not None:
@@ -199,8 +214,16 @@ class OsqpSolver(_ExactBase):
         indptr = np.concatenate([[0], np.cumsum(np.arange(1, n + 1))])
         return self._sparse.csc_matrix((data, self._pi, indptr), shape=(n, n))
 
-    def setup(self, P, q, G=None, h=None, lb=None, ub=None) -> None:
-        """Load the QP and run OSQP's setup."""
+    def setup(
+        self,
+        P: np.ndarray,
+        q: np.ndarray,
+        G: np.ndarray | None = None,
+        h: np.ndarray | None = None,
+        lb: np.ndarray | None = None,
+        ub: np.ndarray | None = None,
+    ) -> None:
+        """Load the QP (shapes as in swarm.qp.validate_qp) and run OSQP's setup."""
         import osqp
 
         self._load(P, q, G, h, lb, ub)
@@ -213,8 +236,15 @@ class OsqpSolver(_ExactBase):
             max_iter=int(self.max_iter) if self.max_iter is not None else 200000,
         )  # fmt: skip
 
-    def update(self, P=None, q=None, h=None, lb=None, ub=None) -> None:
-        """Replace some data (same shapes)."""
+    def update(
+        self,
+        P: np.ndarray | None = None,
+        q: np.ndarray | None = None,
+        h: np.ndarray | None = None,
+        lb: np.ndarray | None = None,
+        ub: np.ndarray | None = None,
+    ) -> None:
+        """Replace some data (same shapes as in setup)."""
         self._store(P, q, h, lb, ub)
         kw: dict[str, np.ndarray] = {}
         if P is not None:
@@ -258,13 +288,33 @@ def _one_shot(cls, P, q, G, h, lb, ub, tol, max_iter, y0) -> QPResult:
     return s.solve(y0=y0)
 
 
-def solve_daqp(P, q, G=None, h=None, lb=None, ub=None, *, tol: float = 1e-6,
-               max_iter: int | None = None, y0: np.ndarray | None = None) -> QPResult:  # fmt: skip
+def solve_daqp(
+    P: np.ndarray,
+    q: np.ndarray,
+    G: np.ndarray | None = None,
+    h: np.ndarray | None = None,
+    lb: np.ndarray | None = None,
+    ub: np.ndarray | None = None,
+    *,
+    tol: float = 1e-6,
+    max_iter: int | None = None,
+    y0: np.ndarray | None = None,
+) -> QPResult:
     """One-shot daqp solve (shapes as in swarm.dnn.solve_qp)."""
     return _one_shot(DaqpSolver, P, q, G, h, lb, ub, tol, max_iter, y0)
 
 
-def solve_osqp(P, q, G=None, h=None, lb=None, ub=None, *, tol: float = 1e-6,
-               max_iter: int | None = None, y0: np.ndarray | None = None) -> QPResult:  # fmt: skip
+def solve_osqp(
+    P: np.ndarray,
+    q: np.ndarray,
+    G: np.ndarray | None = None,
+    h: np.ndarray | None = None,
+    lb: np.ndarray | None = None,
+    ub: np.ndarray | None = None,
+    *,
+    tol: float = 1e-6,
+    max_iter: int | None = None,
+    y0: np.ndarray | None = None,
+) -> QPResult:
     """One-shot OSQP (eps 1e-9, polish) solve (shapes as in swarm.dnn.solve_qp)."""
     return _one_shot(OsqpSolver, P, q, G, h, lb, ub, tol, max_iter, y0)

@@ -72,7 +72,9 @@ class QPResult:
     iterations : network iterations (sweeps for the dual network, 0 when the μ = 0 output
     was already optimal), or the exact solver's own count. residual : ∞-norm KKT natural
     residual (module docstring). objective : ½xᵀPx + qᵀx. solve_time_s : wall time [s].
-    trajectory : pdnn only, (iterations + 1, n + m) states [x; λ] in original coordinates.
+    trajectory : pdnn with record_trajectory only: (k, n + m) network states [x; λ] in
+    original coordinates, row 0 the initial state, k = iterations + 1 (+ 1 if the polish
+    finished: its solution is appended).
     """
 
     x: np.ndarray
