@@ -377,7 +377,7 @@ def solve_with_trajectory(
     *,
     tol: float = 1e-6,
     max_iter: int | None = None,
-) -> np.ndarray | None:
+) -> np.ndarray:
     """The plain §6 network's state trajectory (k, n + m) from a cold start (paper Fig 9),
     states [x; λ] in original coordinates, row 0 the initial state. It ends where the
     residual reached tol, or after max_iter steps (then it is not a certified solution)."""
