@@ -466,7 +466,13 @@ def example(cls: type[M], *, run_id: str = "example", tick: int = 7, uav_id: int
     stamp_ns = 1_700_000_000_123_456_789
     ref = Reference(x_m=1.5, y_m=-2.0, theta_rad=0.3, v_mps=1.0, omega_radps=0.05)
     fields: dict[type[Message], dict[str, Any]] = {
-        Measurement: {"x_m": 1.25, "y_m": -0.5, "theta_rad": 0.75, "sim_time_s": 0.35},
+        Measurement: {
+            "x_m": 1.25,
+            "y_m": -0.5,
+            "theta_rad": 0.75,
+            "sim_time_s": 0.35,
+            "predecessor_id": 2,
+        },
         Command: {"v_mps": 1.1, "omega_radps": -0.2},
         AgentState: {
             "x_m": 1.0,
