@@ -55,9 +55,11 @@ services:
 
   recorder:
     <<: *swarm
-    # Runs as the invoking user so that ./recordings/<run>.mcap is theirs:
-    #   UID=$(id -u) GID=$(id -g) docker compose up   (bash does not export UID)
-    user: "${UID:-1000}:${GID:-1000}"
+    # Runs as the invoking user so that ./recordings/<run>.mcap is theirs (and so that
+    # it may write to ./recordings at all): 1000 unless told otherwise,
+    #   SWARM_UID=$(id -u) SWARM_GID=$(id -g) docker compose up
+    # (not UID/GID: bash's UID is read-only and not exported).
+    user: "${SWARM_UID:-1000}:${SWARM_GID:-1000}"
     command: ["record", "--out", "/recordings"]
     environment:
       <<: *swarm-env

@@ -237,7 +237,7 @@ def test_restart_policies():
 
 
 def test_recordings_land_in_a_bind_mount_as_the_invoking_user():
-    svc = load(COMPOSE, {"UID": "1234", "GID": "5678"})["services"]["recorder"]
+    svc = load(COMPOSE, {"SWARM_UID": "1234", "SWARM_GID": "5678"})["services"]["recorder"]
     assert "./recordings:/recordings" in svc["volumes"]
     assert svc["user"] == "1234:5678"
 

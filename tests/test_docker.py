@@ -24,6 +24,7 @@ import secrets
 import shutil
 import subprocess
 import time
+import urllib.request
 from pathlib import Path
 
 import pytest
@@ -33,6 +34,7 @@ COMPOSE_FILES = [f"--file={ROOT / f}" for f in ("docker-compose.yml", "docker-co
 IMAGE = os.environ.get("SWARM_TEST_IMAGE", "swarm:test")
 BASE_IMAGE = os.environ.get("SWARM_BASE_IMAGE", "swarm-base:test")
 CONVERGED_M = 0.05  # second-half RMS tracking error of a converged UAV
+RELINKED_M = 0.1  # final tracking error of a follower that re-linked mid-run
 
 
 def _engine_problem() -> str | None:
@@ -124,8 +126,8 @@ class Project:
             "SWARM_RUN_ID": self.name,
             "SWARM_RECORDINGS": str(recordings),
             "SWARM_ROUTER_PUBLISH": "127.0.0.1:",  # an ephemeral host port: runs in parallel
-            "UID": str(self.uid),
-            "GID": str(self.gid),
+            "SWARM_UID": str(self.uid),
+            "SWARM_GID": str(self.gid),
             **env,
         }
         self.compose_cmd = [*_compose_cmd(), "-p", self.name, *COMPOSE_FILES]
@@ -205,8 +207,8 @@ def departed(plant_logs: str) -> list[int]:
     return [int(m) for m in re.findall(r"UAV (\d+) departed", plant_logs)]
 
 
-def check_recording(p: Project) -> Path:
-    """The run's MCAP is in the bound folder, the invoking user's, and it decodes."""
+def check_recording(p: Project, n_uavs: int) -> Path:
+    """The run's MCAP is in the bound folder, the invoking user's, and holds the run."""
     from mcap.reader import make_reader
 
     path = p.recordings / f"{p.name}.mcap"
@@ -216,12 +218,35 @@ def check_recording(p: Project) -> Path:
     assert os.access(path, os.R_OK)
     with path.open("rb") as f:
         topics = {ch.topic for _, ch, _ in make_reader(f).iter_messages(log_time_order=False)}
-    assert topics, "the recording holds messages"
+    measured = {t for t in topics if re.fullmatch(r"/uav/\d+/measurement", t)}
+    assert len(measured) == n_uavs, f"every UAV is in the recording: {sorted(topics)}"
+    assert "/plant/summary" in topics
     return path
 
 
+def published(p: Project, service: str, port: int) -> str:
+    """host:port that `service`'s container `port` is published on (ephemeral here)."""
+    return p.compose("port", service, str(port)).stdout.strip()
+
+
+def established_to(container: str, port: int) -> bool:
+    """Whether the container holds an established TCP connection to `port`."""
+    src = (
+        "import sys; rows = [r.split() for r in open('/proc/net/tcp').readlines()[1:]]; "
+        f"sys.exit(0 if any(r[2].endswith(':{port:04X}') and r[3] == '01' for r in rows) else 1)"
+    )
+    return run(["docker", "exec", container, "python", "-c", src], check=False).returncode == 0
+
+
 def test_paper_scenario_with_three_followers(project):
-    p = project(SWARM_MIN_AGENTS="4")
+    # With the viewer profile, the recorder streaming to it; its ports ephemeral (0).
+    p = project(
+        SWARM_MIN_AGENTS="4",
+        COMPOSE_PROFILES="viewer",
+        SWARM_RERUN_URL="rerun+http://viewer:9876/proxy",
+        SWARM_VIEWER_PORT="0",
+        SWARM_VIEWER_GRPC_PORT="0",
+    )
     t0 = time.monotonic()
     try:
         p.compose("up", "-d", "--no-build", "--scale", "follower=3", timeout=600)
@@ -231,8 +256,7 @@ def test_paper_scenario_with_three_followers(project):
         logs = p.logs("plant")
         assert code == 0, f"the plant exited {code}:\n{logs[-3000:]}"
         summary = summary_of(logs)
-        elapsed = time.monotonic() - t0
-        print(f"\npaper run, 4 UAVs, in {elapsed:.0f} s (up to the plant's exit)")
+        print(f"\npaper run, 4 UAVs, in {time.monotonic() - t0:.0f} s (up to the plant's exit)")
 
         uavs = summary["uavs"]
         assert len(uavs) == 4, f"4 UAVs flew: {[u['id'] for u in uavs]}"
@@ -243,9 +267,22 @@ def test_paper_scenario_with_three_followers(project):
         for service in ("leader", "follower"):
             for c in p.containers(service):
                 assert wait_exit(c, timeout=60) == 0, p.logs(service)[-3000:]
+
+        # The viewer serves the web app on its published port; the recorder streams to
+        # its gRPC proxy (9876) besides its Zenoh session (7447).
+        (recorder,) = p.containers("recorder")
+        assert established_to(recorder, 7447)
+        assert established_to(recorder, 9876), p.logs("recorder")[-2000:]
+        web = published(p, "viewer", 9090)
+        assert web.startswith("127.0.0.1:"), web
+        with urllib.request.urlopen(f"http://{web}/", timeout=10) as page:
+            assert page.status == 200
+            assert b"rerun" in page.read().lower()
+
         # The recorder finalises its file on SIGTERM.
         p.compose("stop", "--timeout", "20", "recorder")
-        check_recording(p)
+        assert "RECORDED {" in p.logs("recorder")
+        check_recording(p, n_uavs=4)
     finally:
         p.down()
     assert p.leftovers() == {"containers": [], "networks": [], "volumes": []}
@@ -298,6 +335,11 @@ def test_scaling_and_crash_restart(project):
         summary = summary_of(logs)
         assert len(summary["joins"]) >= 7
         assert len(summary["departures"]) >= 4
+        # The chain re-linked: the UAVs still flying at the end track their predecessors.
+        survivors = set(summary["joins"]) - set(summary["departures"])
+        assert len(survivors) == 3, "the leader and two followers remain"
+        final = {u["id"]: u["final_error_m"] for u in summary["uavs"] if u["id"] in survivors}
+        assert all(v < RELINKED_M for v in final.values()), f"final error per survivor: {final}"
     finally:
         p.down()
     assert p.leftovers() == {"containers": [], "networks": [], "volumes": []}
