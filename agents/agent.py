@@ -23,10 +23,11 @@ from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
 from swarm.controller import Controller
-from swarm.faults import injector_from_args
+from swarm.faults import injector_from_args, safe_mode_settings
 from swarm.formation import BufferedReference, PredecessorBuffer
 from swarm.model import unicycle_exact, wrap_angle
 from swarm.proto import swarm_pb2 as pb
+from swarm.sim import network_trace
 from swarm.trajectories import trajectory_of
 from swarm.transport import Bus, TransportError, drain
 
@@ -35,6 +36,8 @@ log = logging.getLogger("swarm.agent")
 STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
                 2: pb.SOLVER_STATUS_PRIMAL_INFEASIBLE, 3: pb.SOLVER_STATUS_NUMERICAL_ERROR,
                 4: pb.SOLVER_STATUS_INVALID_INPUT}  # fmt: skip
+MAX_BRIDGE_TICKS = 2  # longer gaps: the plain dead reckoning of PredecessorBuffer
+SAFE_DECEL_MPS2 = 1.0  # safe mode slows at this rate: a follower keeps its distance
 PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
 
 
@@ -70,6 +73,8 @@ class BridgingBuffer(PredecessorBuffer):
         j0 = max(before)
         a, dt = st[j0], self.dt_s
         after = [t for t in st if t > j]
+        if not after and j - j0 > MAX_BRIDGE_TICKS:  # silent (dead?) predecessor: plain DR
+            return super().reference(k)
         if after:
             j1 = min(after)
             b = st[j1]
@@ -130,6 +135,9 @@ class Agent:
         self.done = threading.Event()
         self.plant_gone_since: float | None = None
         self.wait_s = min(2.0, 0.5 * self.dt)
+        # Safe mode after safe_after_s without predecessor data (scenario [faults] table).
+        self.safe_after_s, self.loiter_mps = safe_mode_settings(self.sc)
+        self.safe, self.last_v = False, self.sc.vehicle.v_min_mps
         self._relink(reply.predecessor_id, 0)
 
     # ------------------------------------------------------------------ wiring
@@ -190,11 +198,23 @@ class Agent:
         pose = np.array([m.x_m, m.y_m, m.theta_rad])
         ref, stale, mode = self.reference(k)
         stamp = m.header.stamp_ns
-        if ref is None:
-            # No reference at all yet: hold heading at the scenario's loiter speed.
+        if ref is not None and stale * self.dt > self.safe_after_s:
+            ref, mode = None, pb.MODE_SAFE
+            if not self.safe:
+                log.warning("UAV %d: predecessor silent %d ticks: safe mode", self.uav_id, stale)
+            self.safe = True
+            # Safe mode: hold heading, slow gently to the loiter speed (followers keep apart).
+            dv = SAFE_DECEL_MPS2 * self.dt
+            v = min(max(self.loiter_mps, self.last_v - dv), self.last_v + dv)
+            w, step = 0.0, None
+        elif ref is None:
+            # No reference at all yet: hold heading at the scenario's minimum speed.
             v, w = self.sc.vehicle.v_min_mps, 0.0
             step = None
         else:
+            if self.safe:
+                log.info("UAV %d: predecessor back: leaving safe mode", self.uav_id)
+                self.safe = False
             step = self.ctrl.step(pose, ref)
             v, w = step.v_mps, step.omega_radps
         u = self.uav_id
@@ -203,10 +223,25 @@ class Agent:
             y_m=pose[1], theta_rad=pose[2], v_mps=v, omega_radps=w, predecessor_id=self.pred_id, mode=mode,
         )  # fmt: skip
         self.bus.put(keys.state_key(self.run_id, u), msg.encode(state))
+        self.last_v = v
         cmd = msg.new(msg.Command, self.run_id, k, stamp, u, v_mps=v, omega_radps=w)
         self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd))
         if step is not None:
             self._telemetry(k, stamp, step, mode, stale)
+            if k == self.sc.solver.trace_tick:
+                self._trace(k, stamp)
+
+    def _trace(self, k: int, stamp: int) -> None:
+        """The paper network's state trajectory on this tick's QP (Fig 9), for the recorder."""
+        traj = network_trace(self.ctrl)
+        if traj is None:
+            return
+        t = msg.new(
+            msg.NetworkTrace, self.run_id, k, stamp, self.uav_id,
+            n_iterations=traj.shape[0], n_states=traj.shape[1],
+        )  # fmt: skip
+        t.values.extend(traj.ravel().tolist())
+        self.bus.put(keys.trace_key(self.run_id, self.uav_id), msg.encode(t))
 
     def _telemetry(self, k, stamp, step, mode, stale) -> None:
         qp = step.qp

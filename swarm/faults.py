@@ -473,9 +473,13 @@ class FaultInjector:
 def rules_of_scenario(sc: Any) -> tuple[list[Rule], int | None]:
     """Rules and seed of a scenario's ``[faults]`` table (``rules = [...]``, ``seed = N``)."""
     table = dict(getattr(sc, "faults", None) or {})
-    unknown = set(table) - {"rules", "seed", "crash"}
+    allowed = {"rules", "seed", "crash", "safe_after_s", "loiter_mps"}
+    unknown = set(table) - allowed
     if unknown:
-        raise ConfigError(f"faults: unknown key(s) {sorted(unknown)} (allowed: rules, seed, crash)")
+        raise ConfigError(
+            f"faults: unknown key(s) {sorted(unknown)} (allowed: {', '.join(sorted(allowed))})"
+        )
+    safe_mode_settings(sc)
     items = table.get("rules", [])
     if not isinstance(items, list):
         raise ConfigError(f"faults.rules: expected a list of rule strings, got {items!r}")
@@ -483,6 +487,25 @@ def rules_of_scenario(sc: Any) -> tuple[list[Rule], int | None]:
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise ConfigError(f"faults.seed: expected a non-negative integer, got {seed!r}")
     return parse_rules(items), seed
+
+
+SAFE_AFTER_S = 3.0
+LOITER_MPS = 5.0
+
+
+def safe_mode_settings(sc: Any) -> tuple[float, float]:
+    """(safe_after_s, loiter_mps) of a scenario's ``[faults]`` table: a follower whose
+    predecessor has been silent longer than safe_after_s (default 3 s) holds its heading and
+    slows to loiter_mps (default 5 m/s, within the vehicle's limits) until messages return."""
+    table = dict(getattr(sc, "faults", None) or {})
+    out = []
+    for name, default in (("safe_after_s", SAFE_AFTER_S), ("loiter_mps", LOITER_MPS)):
+        value = table.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+            raise ConfigError(f"faults.{name}: expected a non-negative number, got {value!r}")
+        out.append(float(value))
+    vs = sc.vehicle
+    return out[0], min(max(out[1], vs.v_min_mps), vs.v_max_mps)
 
 
 def injector_from_args(args: Any, sc: Any, role: str) -> FaultInjector | None:

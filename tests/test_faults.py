@@ -352,3 +352,44 @@ def test_30pc_state_drop_keeps_second_half_rms_within_2x(router, fault_free):
     for uid in (2, 3):
         assert rms[uid] <= 2.0 * fault_free[uid], (uid, rms[uid], fault_free[uid])
     assert summary["min_separation_m"] > 10.0
+
+
+@pytest.mark.zenoh
+def test_partition_of_the_leaders_state_enters_and_leaves_safe_mode(router):
+    """UAV 1's broadcasts cut from t = 60 s to 70 s: UAV 2 dead-reckons, enters safe mode after
+    safe_after_s = 2 s, leaves it by itself when they return; the run completes, UAVs apart."""
+    import json
+
+    from conftest import start, stop
+
+    from swarm.transport import Bus
+
+    run_id = "part"
+    rule = ["--fault", "partition:uav/1/state:from_s=60,to_s=70"]
+    modes: dict[int, int] = {}
+    with Bus(connect=[router]) as bus:
+        bus.subscribe(keys.state_key(run_id, 2), lambda k, p: modes.__setitem__(
+            msg.peek_header(p).tick, msg.decode(msg.AgentState, p).mode))  # fmt: skip
+        plant = start(
+            "plant", "paper-disturbed", "--connect", router, "--run-id", run_id,
+            "--set", "faults.safe_after_s=2", *rule,
+        )  # fmt: skip
+        common = ("--connect", router, "--run-id", run_id, "--solver", "exact", *rule)
+        agents = [start("agent", "--role", r, *common) for r in ("leader", "follower", "follower")]
+        try:
+            out, err = plant.communicate(timeout=180)
+            assert plant.returncode == 0, err[-3000:]
+            outs = [a.communicate(timeout=30) for a in agents]
+        finally:
+            for p in (plant, *agents):
+                stop(p)
+    assert [a.returncode for a in agents] == [0, 0, 0], [e[-2000:] for _, e in outs]
+    summary = json.loads(next(ln for ln in out.splitlines() if ln.startswith("SUMMARY "))[8:])
+    # dt 0.5 s, D = 3: UAV 2 wants tick k - 3; states of ticks 120..139 are lost.
+    safe = sorted(k for k, m in modes.items() if m == msg.Mode.Value("MODE_SAFE"))
+    dead = sorted(k for k, m in modes.items() if m == msg.Mode.Value("MODE_DEAD_RECKONING"))
+    assert safe and dead
+    assert 120 + 3 < safe[0] <= 120 + 3 + 5 and safe[-1] < 140 + 3 + 2, safe
+    assert all(modes[k] == msg.Mode.Value("MODE_NORMAL") for k in range(150, 400)), "recovered"
+    assert summary["min_separation_m"] > 10.0
+    print("safe ticks", safe[0], safe[-1], "min separation", summary["min_separation_m"])
