@@ -18,11 +18,12 @@ previous="$(docker image inspect -f '{{.Id}}' "$SWARM_IMAGE" 2>/dev/null || true
 "$here/build-base.sh"
 "$here/fetch-wheels.sh"
 log "building $SWARM_IMAGE from $SWARM_BASE_IMAGE"
-# The legacy builder and BuildKit both work. Quiet unless it fails; the log, each line
+# The legacy builder and BuildKit both work; --force-rm: a failed step leaves no
+# container behind. Quiet unless it fails; the log, each line
 # time-stamped (to see where the time goes), stays in the cache folder.
 mkdir -p "$SWARM_DOCKER_CACHE"
 build_log="$SWARM_DOCKER_CACHE/last-build.log"
-if ! docker build --build-arg BASE_IMAGE="$SWARM_BASE_IMAGE" -t "$SWARM_IMAGE" "$REPO_ROOT" 2>&1 \
+if ! docker build --force-rm --build-arg BASE_IMAGE="$SWARM_BASE_IMAGE" -t "$SWARM_IMAGE" "$REPO_ROOT" 2>&1 \
         | while IFS= read -r line; do printf '%(%H:%M:%S)T %s\n' -1 "$line"; done >"$build_log"; then
     tail -n 40 "$build_log" >&2
     log "build failed; full log: $build_log"
