@@ -75,6 +75,7 @@ def test_every_published_message_is_recorded(recorded):
         safe = int((rec.state_mode[:, j] == msg.Mode.Value("MODE_SAFE")).sum())
         assert safe <= 3, f"UAV {u}: {safe} ticks without a reference"
         expected[f"/uav/{u}/telemetry"] = TICKS - safe
+        expected[f"/uav/{u}/trace"] = 1  # the network trajectory of solver.trace_tick (Fig 9)
     for topic, n in expected.items():
         assert counts.get(topic) == n, (topic, counts.get(topic), n)
     # derived foxglove poses: one per Measurement / AgentState
