@@ -107,7 +107,7 @@ services:
       recorder:
         condition: service_healthy
     # The plant owns the run: a finished run (exit 0) stays finished; a crash restarts
-    # it and the agents rejoin.
+    # it, waiting for agents again (agents that exit on losing it are restarted too).
     restart: on-failure
 
   leader:
