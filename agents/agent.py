@@ -97,7 +97,8 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
     """Ask the plant's queryable for an id until accepted (the plant may start later)."""
     req = msg.new(
             msg.JoinRequest, run_id, 0, time.time_ns(), requested_id=requested_id,
-        role=pb.ROLE_LEADER if role == "leader" else pb.ROLE_FOLLOWER, agent_name=name, pid=os.getpid(),
+        role=pb.ROLE_LEADER if role == "leader" else pb.ROLE_FOLLOWER, agent_name=name,
+        pid=os.getpid(),
     )  # fmt: skip
     payload = msg.encode(req)
     t_end = time.monotonic() + timeout_s
@@ -158,9 +159,10 @@ class Agent:
         if s is None or s.header.uav_id != self.pred_id:
             return
         with self.cond:
-            self.buffer.push(
-                s.header.tick, np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps])
-            )
+            tick = s.header.tick
+            self.buffer.push(tick, np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps]))
+            if s.prev_command_held:  # the previous broadcast's speeds were not the ones flown
+                self.buffer.correct_speeds(tick - 1, s.applied_v_mps, s.applied_omega_radps)
             self.cond.notify_all()
 
     def on_plant_alive(self, key: str, alive: bool) -> None:
@@ -215,16 +217,23 @@ class Agent:
             if self.safe:
                 log.info("UAV %d: predecessor back: leaving safe mode", self.uav_id)
                 self.safe = False
-            step = self.ctrl.step(pose, ref)
+            held = (m.applied_v_mps, m.applied_omega_radps) if m.command_held else None
+            step = self.ctrl.step(pose, ref, held)
             v, w = step.v_mps, step.omega_radps
         u = self.uav_id
         state = msg.new(
-            msg.AgentState, self.run_id, k, stamp, u, x_m=pose[0],
-            y_m=pose[1], theta_rad=pose[2], v_mps=v, omega_radps=w, predecessor_id=self.pred_id, mode=mode,
+            msg.AgentState, self.run_id, k, stamp, u, x_m=pose[0], y_m=pose[1],
+            theta_rad=pose[2], v_mps=v, omega_radps=w, predecessor_id=self.pred_id, mode=mode,
+            prev_command_held=m.command_held, applied_v_mps=m.applied_v_mps,
+            applied_omega_radps=m.applied_omega_radps,
         )  # fmt: skip
         self.bus.put(keys.state_key(self.run_id, u), msg.encode(state))
         self.last_v = v
-        cmd = msg.new(msg.Command, self.run_id, k, stamp, u, v_mps=v, omega_radps=w)
+        plan = step.plan if step is not None else np.zeros((0, 2))
+        cmd = msg.new(
+            msg.Command, self.run_id, k, stamp, u, v_mps=v, omega_radps=w,
+            plan_v_mps=plan[:, 0].tolist(), plan_omega_radps=plan[:, 1].tolist(),
+        )  # fmt: skip
         self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd))
         if step is not None:
             self._telemetry(k, stamp, step, mode, stale)
@@ -262,7 +271,7 @@ class Agent:
         self.bus.put(keys.telemetry_key(self.run_id, self.uav_id), msg.encode(t))
 
     def handle(self, item) -> None:
-        tag, key, payload = item
+        tag, _key, payload = item
         if tag == "measurement":
             m = msg.try_decode(msg.Measurement, payload, self.drops, run_id=self.run_id, log=log)
             if m is not None and m.header.uav_id == self.uav_id:
@@ -276,9 +285,10 @@ class Agent:
             links = {ln.uav_id: ln.predecessor_id for ln in t.links}
             if self.uav_id in links and links[self.uav_id] != self.pred_id:
                 self._relink(links[self.uav_id], self.last_tick + 1)
-        elif tag == "summary":
-            if msg.try_decode(msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log):
-                self.done.set()
+        elif tag == "summary" and msg.try_decode(
+            msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log
+        ):
+            self.done.set()
 
     def run(self) -> int:
         while not self.done.is_set():
@@ -320,7 +330,8 @@ def serve(args: argparse.Namespace) -> int:
         bus.watch_liveliness(keys.alive_wildcard(run_id), agent.on_plant_alive)
         bus.token(keys.alive_uav_key(run_id, u))
         print(
-            f"swarm agent: UAV {u} ({args.role}) joined run {run_id}, predecessor {reply.predecessor_id}",
+            f"swarm agent: UAV {u} ({args.role}) joined run {run_id}, "
+            f"predecessor {reply.predecessor_id}",
             flush=True,
         )
         return agent.run()

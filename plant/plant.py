@@ -25,7 +25,7 @@ from plant.membership import Chain, JoinRefused
 from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
-from swarm.faults import injector_from_args
+from swarm.faults import injector_from_args, safe_mode_settings
 from swarm.metrics import RunSummary, min_separation, uav_metrics
 from swarm.proto import swarm_pb2 as pb
 from swarm.transport import Bus, TransportError, drain
@@ -62,6 +62,7 @@ class Plant:
         join_timeout_s: float = 120.0,
         deadline_s: float = 2.0,
         departure_grace_s: float = DEPARTURE_GRACE_S,
+        command_timeout_s: float = 2.0,
     ) -> None:
         self.departure_grace_s = departure_grace_s
         self.sc, self.bus, self.run_id = sc, bus, run_id
@@ -89,6 +90,13 @@ class Plant:
         self.truth: list[dict[int, np.ndarray]] = []  # pose of each UAV at each tick
         self.stop = threading.Event()
         self.progress = False
+        self.held: set[int] = set()  # UAVs whose last sample ran on a held command
+        self.miss_streak: dict[int, int] = {}
+        self.plans: dict[int, list[tuple[float, float]]] = {}  # from each UAV's last command
+        self.safe_commands = 0
+        self.planned_commands = 0
+        _, self.loiter_mps = safe_mode_settings(sc)
+        self.command_timeout_s = command_timeout_s
 
     # ------------------------------------------------------------------ membership
     def on_join(self, payload: bytes) -> bytes:
@@ -255,6 +263,9 @@ class Plant:
                     self._stamp_ns(),
                     u,
                     predecessor_id=preds[u],
+                    command_held=u in self.held,
+                    applied_v_mps=self.last_cmd.get(u, (0.0, 0.0))[0],
+                    applied_omega_radps=self.last_cmd.get(u, (0.0, 0.0))[1],
                     x_m=p[0],
                     y_m=p[1],
                     theta_rad=p[2],
@@ -268,10 +279,13 @@ class Plant:
             for i, u in enumerate(ids):
                 if u in got:
                     self.last_cmd[u] = got[u]
+                    self.miss_streak[u] = 0
                 else:
                     self.command_misses += 1
                     missed.append(u)
+                    self._hold(u)
                 cmds[i] = self.last_cmd.get(u, (0.0, 0.0))
+            self.held = set(missed)
             self.world.step(k, cmds)
             self._publish_truth(k, ids, missed)
             if self.progress and (k % 10 == 9 or k + 1 == self.sc.ticks):
@@ -282,6 +296,23 @@ class Plant:
         summary = self.summary()
         self.bus.put(keys.summary_key(self.run_id), msg.encode(self._summary_msg(summary)))
         return summary
+
+    def _hold(self, u: int) -> None:
+        """A missing command: the next command the UAV planned (sent with its last command),
+        else a zero-order hold of the last one; after command_timeout_s of silence a safe
+        command (no turn, loiter speed) so a silent UAV flies predictably."""
+        n = self.miss_streak[u] = self.miss_streak.get(u, 0) + 1
+        plan = self.plans.get(u, [])
+        if n <= len(plan):
+            self.last_cmd[u] = plan[n - 1]
+            self.planned_commands += 1
+        if n * self.dt > self.command_timeout_s:
+            if n * self.dt - self.dt <= self.command_timeout_s:
+                log.warning("UAV %d: no command for %d ticks: safe command", u, n)
+                self.safe_commands += 1
+            v_last = self.last_cmd.get(u, (self.loiter_mps, 0.0))[0]
+            v = max(self.loiter_mps, v_last - self.dt * 1.0)  # slow down at 1 m/s^2
+            self.last_cmd[u] = (v, 0.0)
 
     def _collect_commands(
         self, k: int, ids: set[int], t_start: float
@@ -338,6 +369,7 @@ class Plant:
                     )
                 return
             got[u] = (c.v_mps, c.omega_radps)
+            self.plans[u] = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))
         elif tag == "telemetry":
             t = msg.try_decode(msg.Telemetry, payload, self.drops, run_id=self.run_id, log=log)
             if t is None:
@@ -475,6 +507,7 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             join_timeout_s=args.join_timeout,
             deadline_s=args.deadline_ms / 1000.0,
             departure_grace_s=args.departure_grace,
+            command_timeout_s=args.command_timeout,
         )
         plant.progress = args.progress
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -505,6 +538,8 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         data.update(
             command_misses=plant.command_misses,
             commands_rejected=plant.commands_rejected,
+            safe_commands=plant.safe_commands,
+            planned_commands=plant.planned_commands,
             departures=plant.departures,
             joins=plant.joins,
             tick_time_p50_s=float(np.percentile(plant.tick_times, 50))

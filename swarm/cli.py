@@ -196,6 +196,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--deadline-ms", type=_positive_float, default=2000.0, help="lockstep command deadline"
     )
     p.add_argument(
+        "--command-timeout",
+        type=_positive_float,
+        default=2.0,
+        help="seconds of missing commands after which a UAV gets a safe command (no turn, "
+        "slowing to faults.loiter_mps)",
+    )
+    p.add_argument(
         "--departure-grace",
         type=_positive_float,
         default=3.0,

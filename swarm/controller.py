@@ -7,6 +7,13 @@ The paper's Table 1 per sample k, with SPEC's corrections:
   4. u(k) = u(k-1) + du*(k) (eq 19), u_c = u + K_d d_hat (eq 6, 25);
   5. (v, omega) = (v_r cos(theta_e) - u_c1, omega_r - u_c2), saturated to the vehicle's
      envelope; the observer is advanced with the input actually applied (eq 28).
+
+The observer's advance over sample k is made at the start of step k + 1, when the plant may
+have said that it applied another command over that sample (ours was lost or late, and it
+held an older one): the observer and u(k-1) then use the input really applied. Feeding them
+the command we only *meant* to apply makes each held command look like a disturbance step,
+which the observer (pole 0.5) and the MPC amplify into a divergent oscillation (measured with
+20 % of the commands dropped).
 """
 
 from __future__ import annotations
@@ -18,10 +25,31 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.config import Scenario
-from swarm.errors import tracking_error
+from swarm.errors import discrete_error_model, tracking_error
 from swarm.mpc import MpcProblem, MpcWeights, shift_row_multipliers
 from swarm.observer import DisturbanceObserver, compensation
 from swarm.qp import QPResult, QPStatus
+
+
+def planned_commands(
+    du: np.ndarray, e: np.ndarray, u: np.ndarray, u_c: np.ndarray, u_d: np.ndarray,
+    v_r: float, w_r: float, dt_s: float, v_min: float, v_max: float, w_max: float,
+) -> np.ndarray:  # fmt: skip
+    """(Nc - 1, 2) planned (v [m/s], omega [rad/s]) from the optimal du (2 Nc,).
+
+    e (3,), u, u_c, u_d (2,) of tick k; the reference speeds are held over the horizon, as
+    in the MPC's prediction."""
+    a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
+    steps = du.reshape(-1, 2)
+    out = np.empty((len(steps) - 1, 2))
+    e, u, u_c = e.copy(), u.copy(), u_c.copy()
+    for j in range(1, len(steps)):
+        e = a_bar @ e + b_bar @ u_c
+        u = u + steps[j]
+        u_c = u + u_d
+        out[j - 1, 0] = min(max(v_r * math.cos(e[2]) - u_c[0], v_min), v_max)
+        out[j - 1, 1] = min(max(w_r - u_c[1], -w_max), w_max)
+    return out
 
 
 def mpc_weights(sc: Scenario) -> MpcWeights:
@@ -62,6 +90,7 @@ class ControlStep:
     d_hat: np.ndarray
     qp: QPResult
     step_time_s: float
+    plan: np.ndarray  # (Nc - 1, 2) planned (v, omega) for ticks k+1.. (see planned_commands)
 
 
 class Controller:
@@ -89,12 +118,31 @@ class Controller:
         )
         self.u_prev = np.zeros(2)
         self._y_prev: np.ndarray | None = None
+        self._pending: tuple | None = None  # the last sample, observer not yet advanced
         vs = sc.vehicle
         self._limits = (vs.v_min_mps, vs.v_max_mps, vs.omega_max_radps)
 
-    def step(self, pose: np.ndarray, ref: np.ndarray) -> ControlStep:
-        """One sample. pose : (3,) [m, m, rad] measured; ref : (5,) [m, m, rad, m/s, rad/s]."""
+    def _close_sample(self, applied: tuple[float, float] | None) -> None:
+        """Advance the observer over the previous sample (eq 28) with the input applied:
+        ours, or ``applied`` (v [m/s], omega [rad/s]) when the plant held another command."""
+        if self._pending is None:
+            return
+        d_hat, e, u_c, u_d, v_r, w_r = self._pending
+        self._pending = None
+        if applied is not None:
+            u_c = np.array([v_r * math.cos(e[2]) - applied[0], w_r - applied[1]])
+            self.u_prev = u_c - u_d  # the MPC input this applied input corresponds to
+        if self.observer is not None:
+            self.observer.advance(d_hat, e, u_c, v_r, w_r)
+
+    def step(
+        self, pose: np.ndarray, ref: np.ndarray, applied: tuple[float, float] | None = None
+    ) -> ControlStep:
+        """One sample. pose : (3,) [m, m, rad] measured; ref : (5,) [m, m, rad, m/s, rad/s];
+        applied : the (v, omega) the plant applied over the previous sample if it was not the
+        command of our previous step (None: it was)."""
         t0 = time.perf_counter_ns()
+        self._close_sample(applied)
         ref = np.asarray(ref, dtype=float)
         e = tracking_error(ref, np.asarray(pose, dtype=float))
         v_r, w_r = float(ref[3]), float(ref[4])
@@ -118,7 +166,8 @@ class Controller:
             # hard rows of the next QP, and keep the old warm start.
             du = np.zeros(2)
         u = self.u_prev + du  # eq 19
-        u_c = u + compensation(d_hat) if self.observer is not None else u.copy()  # eq 6
+        u_d = compensation(d_hat) if self.observer is not None else np.zeros(2)
+        u_c = u + u_d  # eq 6
 
         v = v_r * math.cos(e[2]) - u_c[0]
         w = w_r - u_c[1]
@@ -127,9 +176,22 @@ class Controller:
         w_sat = min(max(w, -w_max), w_max)
         if v_sat != v or w_sat != w:  # the observer must see the input actually applied
             u_c = np.array([v_r * math.cos(e[2]) - v_sat, w_r - w_sat])
-        if self.observer is not None:
-            self.observer.advance(d_hat, e, u_c, v_r, w_r)
+        self._pending = (d_hat, e, u_c, u_d, v_r, w_r)
         self.u_prev = u
+        plan = self._plan(qp, e, u, u_c, u_d, v_r, w_r)
         return ControlStep(
-            v_sat, w_sat, e, ref, u, u_c, d_hat, qp, (time.perf_counter_ns() - t0) * 1e-9
+            v_sat, w_sat, e, ref, u, u_c, d_hat, qp, (time.perf_counter_ns() - t0) * 1e-9, plan
         )
+
+    def _plan(self, qp: QPResult, e, u, u_c, u_d, v_r: float, w_r: float) -> np.ndarray:
+        """The commands the MPC plans for ticks k+1 .. k+Nc-1: u(k+j) = u(k) + sum du (eq 19
+        continued), e rolled forward with the model the MPC used (eq 5). Sent with the command
+        so that the plant can fly the plan while commands are lost (networked MPC): holding
+        the last command instead excites the heading loop's alternating mode (a held command
+        of the wrong sign; measured: 20 % loss diverges with a hold, not with the plan)."""
+        n_c = self.weights.n_c
+        if qp.status != QPStatus.SOLVED or n_c < 2:
+            return np.zeros((0, 2))
+        v_min, v_max, w_max = self._limits
+        return planned_commands(qp.x[: 2 * n_c], e, u, u_c, u_d, v_r, w_r, self.sc.scenario.dt_s,
+                                v_min, v_max, w_max)  # fmt: skip

@@ -53,6 +53,12 @@ class PredecessorBuffer:
             for old in sorted(self._states)[: len(self._states) - self.capacity]:
                 del self._states[old]
 
+    def correct_speeds(self, tick: int, v_mps: float, omega_radps: float) -> None:
+        """The speeds really flown over ``tick`` (the broadcast ones were the commanded ones,
+        and the plant applied others because the command was lost)."""
+        if int(tick) in self._states:
+            self._states[int(tick)][3:5] = (v_mps, omega_radps)
+
     def has(self, tick: int) -> bool:
         return int(tick) in self._states
 

@@ -291,6 +291,8 @@ def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple
         n = len(getattr(msg, name))
         if n != length:
             return "invalid_value", f"{name} has {n} values, expected {length}"
+    if expected is Command and len(msg.plan_v_mps) != len(msg.plan_omega_radps):  # type: ignore[attr-defined]
+        return "invalid_value", "plan_v_mps and plan_omega_radps differ in length"
     if expected is NetworkTrace:
         n = len(msg.values)  # type: ignore[attr-defined]
         rows, cols = msg.n_iterations, msg.n_states  # type: ignore[attr-defined]
@@ -472,8 +474,16 @@ def example(cls: type[M], *, run_id: str = "example", tick: int = 7, uav_id: int
             "theta_rad": 0.75,
             "sim_time_s": 0.35,
             "predecessor_id": 2,
+            "command_held": True,
+            "applied_v_mps": 15.5,
+            "applied_omega_radps": 0.03,
         },
-        Command: {"v_mps": 1.1, "omega_radps": -0.2},
+        Command: {
+            "v_mps": 1.1,
+            "omega_radps": -0.2,
+            "plan_v_mps": [1.0, 0.9],
+            "plan_omega_radps": [-0.1, 0.0],
+        },
         AgentState: {
             "x_m": 1.0,
             "y_m": 2.0,
@@ -482,6 +492,9 @@ def example(cls: type[M], *, run_id: str = "example", tick: int = 7, uav_id: int
             "omega_radps": 0.01,
             "predecessor_id": 2,
             "mode": pb.MODE_DEAD_RECKONING,
+            "prev_command_held": True,
+            "applied_v_mps": 0.8,
+            "applied_omega_radps": 0.02,
         },
         Telemetry: {
             "reference": ref,

@@ -102,33 +102,43 @@ class Pose2D(_message.Message):
     def __init__(self, x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ...) -> None: ...
 
 class Measurement(_message.Message):
-    __slots__ = ("header", "x_m", "y_m", "theta_rad", "sim_time_s", "predecessor_id")
+    __slots__ = ("header", "x_m", "y_m", "theta_rad", "sim_time_s", "predecessor_id", "command_held", "applied_v_mps", "applied_omega_radps")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
     THETA_RAD_FIELD_NUMBER: _ClassVar[int]
     SIM_TIME_S_FIELD_NUMBER: _ClassVar[int]
     PREDECESSOR_ID_FIELD_NUMBER: _ClassVar[int]
+    COMMAND_HELD_FIELD_NUMBER: _ClassVar[int]
+    APPLIED_V_MPS_FIELD_NUMBER: _ClassVar[int]
+    APPLIED_OMEGA_RADPS_FIELD_NUMBER: _ClassVar[int]
     header: Header
     x_m: float
     y_m: float
     theta_rad: float
     sim_time_s: float
     predecessor_id: int
-    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., sim_time_s: _Optional[float] = ..., predecessor_id: _Optional[int] = ...) -> None: ...
+    command_held: bool
+    applied_v_mps: float
+    applied_omega_radps: float
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., sim_time_s: _Optional[float] = ..., predecessor_id: _Optional[int] = ..., command_held: _Optional[bool] = ..., applied_v_mps: _Optional[float] = ..., applied_omega_radps: _Optional[float] = ...) -> None: ...
 
 class Command(_message.Message):
-    __slots__ = ("header", "v_mps", "omega_radps")
+    __slots__ = ("header", "v_mps", "omega_radps", "plan_v_mps", "plan_omega_radps")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     V_MPS_FIELD_NUMBER: _ClassVar[int]
     OMEGA_RADPS_FIELD_NUMBER: _ClassVar[int]
+    PLAN_V_MPS_FIELD_NUMBER: _ClassVar[int]
+    PLAN_OMEGA_RADPS_FIELD_NUMBER: _ClassVar[int]
     header: Header
     v_mps: float
     omega_radps: float
-    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ...) -> None: ...
+    plan_v_mps: _containers.RepeatedScalarFieldContainer[float]
+    plan_omega_radps: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ..., plan_v_mps: _Optional[_Iterable[float]] = ..., plan_omega_radps: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class AgentState(_message.Message):
-    __slots__ = ("header", "x_m", "y_m", "theta_rad", "v_mps", "omega_radps", "predecessor_id", "mode")
+    __slots__ = ("header", "x_m", "y_m", "theta_rad", "v_mps", "omega_radps", "predecessor_id", "mode", "prev_command_held", "applied_v_mps", "applied_omega_radps")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
@@ -137,6 +147,9 @@ class AgentState(_message.Message):
     OMEGA_RADPS_FIELD_NUMBER: _ClassVar[int]
     PREDECESSOR_ID_FIELD_NUMBER: _ClassVar[int]
     MODE_FIELD_NUMBER: _ClassVar[int]
+    PREV_COMMAND_HELD_FIELD_NUMBER: _ClassVar[int]
+    APPLIED_V_MPS_FIELD_NUMBER: _ClassVar[int]
+    APPLIED_OMEGA_RADPS_FIELD_NUMBER: _ClassVar[int]
     header: Header
     x_m: float
     y_m: float
@@ -145,7 +158,10 @@ class AgentState(_message.Message):
     omega_radps: float
     predecessor_id: int
     mode: Mode
-    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ..., predecessor_id: _Optional[int] = ..., mode: _Optional[_Union[Mode, str]] = ...) -> None: ...
+    prev_command_held: bool
+    applied_v_mps: float
+    applied_omega_radps: float
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ..., predecessor_id: _Optional[int] = ..., mode: _Optional[_Union[Mode, str]] = ..., prev_command_held: _Optional[bool] = ..., applied_v_mps: _Optional[float] = ..., applied_omega_radps: _Optional[float] = ...) -> None: ...
 
 class Reference(_message.Message):
     __slots__ = ("x_m", "y_m", "theta_rad", "v_mps", "omega_radps")
