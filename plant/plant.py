@@ -33,6 +33,7 @@ from swarm.world import World, spawn_pose
 
 log = logging.getLogger("swarm.plant")
 
+JOIN_TOKEN_TIMEOUT_S = 10.0  # a joined agent must declare its liveliness token within this
 DEPARTURE_GRACE_S = 3.0  # default: a token must stay gone this long (router restarts drop tokens)
 
 
@@ -91,6 +92,8 @@ class Plant:
         self.stop = threading.Event()
         self.progress = False
         self.held: set[int] = set()  # UAVs whose last sample ran on a held command
+        self.assigned: dict[tuple[str, int], tuple[int, np.ndarray]] = {}  # (name, pid) -> id
+        self.joined_at: dict[int, float] = {}
         self.miss_streak: dict[int, int] = {}
         self.plans: dict[int, list[tuple[float, float]]] = {}  # from each UAV's last command
         self.safe_commands = 0
@@ -108,12 +111,21 @@ class Plant:
                 log.warning("dropping malformed join request: %s", err)
             return self._reply(False, f"malformed join request: {err}")
         role = "leader" if req.role == pb.ROLE_LEADER else "follower"
+        who = (req.agent_name, req.pid)
         with self.lock:
+            again = self.assigned.get(who)
+            if again is not None and again[0] in self.chain:
+                # The agent asked again (its first reply was late): the same answer, not a
+                # second UAV that would never fly.
+                uid, pose = again
+                return self._reply(True, "", uid, role, self.chain.predecessor(uid), pose)
             try:
                 a = self.chain.join(role, req.requested_id)
             except JoinRefused as exc:
                 return self._reply(False, str(exc))
             pose = self._spawn_pose(a.uav_id)
+            self.assigned[who] = (a.uav_id, pose)
+            self.joined_at[a.uav_id] = time.monotonic()
             self.pending_add.append((a.uav_id, pose))
             self.joins.append(a.uav_id)
             log.info(
@@ -169,6 +181,18 @@ class Plant:
                 self.alive.discard(parsed.uav_id)
                 if parsed.uav_id in self.chain:
                     self.gone_since.setdefault(parsed.uav_id, time.monotonic())
+
+    def _forget_silent_joins(self) -> None:
+        """An agent that joined but never declared its token (it died in between) leaves."""
+        now = time.monotonic()
+        with self.lock:
+            for uid, t in list(self.joined_at.items()):
+                if uid in self.alive:
+                    del self.joined_at[uid]
+                elif now - t > JOIN_TOKEN_TIMEOUT_S and uid in self.chain:
+                    del self.joined_at[uid]
+                    self.gone_since.setdefault(uid, 0.0)
+                    log.warning("UAV %d joined but never showed its token: removed", uid)
 
     def _apply_membership(self, adds: bool = True) -> None:
         """Between ticks: add joined UAVs, remove departed ones, publish the topology."""
@@ -231,10 +255,16 @@ class Plant:
                 )
             if self.stop.wait(0.02):
                 return
+            self._forget_silent_joins()
             self._apply_membership(adds=False)  # an agent may die before the start
         with self.lock:  # initial poses follow the chain order, whoever joined first
             self.pending_add = [(u, spawn_pose(self.sc, i)) for i, u in enumerate(self.chain.order)]
         self._apply_membership()
+        info = msg.new(
+            msg.ScenarioInfo, self.run_id, 0, 0, name=self.sc.scenario.name,
+            scenario_toml=self.scenario_text, seed=self.sc.scenario.seed,
+        )  # fmt: skip
+        self.bus.put(keys.scenario_key(self.run_id), msg.encode(info))
         # Followers that joined before their predecessor re-subscribe on this topology; give
         # the new subscriptions time to reach the router before tick 0 (lockstep determinism).
         time.sleep(0.2)
@@ -248,6 +278,7 @@ class Plant:
             if self.stop.is_set():
                 break
             self.tick = k
+            self._forget_silent_joins()
             self._apply_membership()
             t_tick = time.perf_counter()
             ids = list(self.world.uav_ids)
@@ -513,8 +544,9 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: plant.stop.set())
         bus.declare(
-            keys.topology_key(run_id), keys.summary_key(run_id), keys.plant_state_key(run_id)
-        )
+            keys.topology_key(run_id), keys.summary_key(run_id), keys.plant_state_key(run_id),
+            keys.scenario_key(run_id),
+        )  # fmt: skip
         bus.token(keys.alive_plant_key(run_id))
         bus.subscribe_queue(
             keys.uav_topic_wildcard(run_id, keys.Topic.COMMAND), plant.inbox, "command"

@@ -50,6 +50,7 @@ __all__ = [
     "parse_key",
     "plant_state_key",
     "run_wildcard",
+    "scenario_key",
     "state_key",
     "summary_key",
     "telemetry_key",
@@ -86,6 +87,7 @@ class Topic(StrEnum):
     JOIN = "plant/join"
     TOPOLOGY = "plant/topology"
     SUMMARY = "plant/summary"
+    SCENARIO = "plant/scenario"
     FAULTS = "faults"
     ALIVE_UAV = "alive/uav"
     ALIVE_PLANT = "alive/plant"
@@ -96,7 +98,9 @@ UAV_TOPICS: Final = frozenset(
 )
 """Topics under `swarm/<run>/uav/<id>/`."""
 
-PLANT_TOPICS: Final = frozenset({Topic.PLANT_STATE, Topic.JOIN, Topic.TOPOLOGY, Topic.SUMMARY})
+PLANT_TOPICS: Final = frozenset(
+    {Topic.PLANT_STATE, Topic.JOIN, Topic.TOPOLOGY, Topic.SUMMARY, Topic.SCENARIO}
+)
 """Topics under `swarm/<run>/plant/`."""
 
 _PER_UAV: Final = UAV_TOPICS | {Topic.ALIVE_UAV}
@@ -188,6 +192,11 @@ def topology_key(run_id: str) -> str:
 def summary_key(run_id: str) -> str:
     """`swarm/<run>/plant/summary`."""
     return key(run_id, Topic.SUMMARY)
+
+
+def scenario_key(run_id: str) -> str:
+    """`swarm/<run>/plant/scenario`."""
+    return key(run_id, Topic.SCENARIO)
 
 
 def faults_key(run_id: str) -> str:

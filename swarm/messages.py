@@ -60,6 +60,7 @@ __all__ = [
     "Reference",
     "Role",
     "RunSummary",
+    "ScenarioInfo",
     "SolverStatus",
     "Telemetry",
     "Topology",
@@ -112,6 +113,7 @@ UavSummary = pb.UavSummary
 RunSummary = pb.RunSummary
 FaultRule = pb.FaultRule
 FaultCounters = pb.FaultCounters
+ScenarioInfo = pb.ScenarioInfo
 MsgType = pb.MsgType
 Mode = pb.Mode
 SolverStatus = pb.SolverStatus
@@ -130,6 +132,7 @@ _MSG_TYPES: Final[dict[type[Message], int]] = {
     Topology: pb.MSG_TYPE_TOPOLOGY,
     RunSummary: pb.MSG_TYPE_RUN_SUMMARY,
     FaultCounters: pb.MSG_TYPE_FAULT_COUNTERS,
+    ScenarioInfo: pb.MSG_TYPE_SCENARIO_INFO,
 }
 
 _CLASSES_BY_TYPE: Final[dict[int, type[Message]]] = {v: k for k, v in _MSG_TYPES.items()}
@@ -152,6 +155,7 @@ _TOPIC_CLASSES: Final[dict[Topic, type[Message]]] = {
     Topic.TOPOLOGY: Topology,
     Topic.SUMMARY: RunSummary,
     Topic.FAULTS: FaultCounters,
+    Topic.SCENARIO: ScenarioInfo,
 }
 
 
@@ -596,6 +600,7 @@ def example(cls: type[M], *, run_id: str = "example", tick: int = 7, uav_id: int
                 )
             ]
         },
+        ScenarioInfo: {"name": "paper", "scenario_toml": "[scenario]\nname = 'paper'\n", "seed": 7},
     }
     return new(cls, run_id, tick, stamp_ns, uid, **fields[cls])
 

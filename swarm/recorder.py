@@ -7,8 +7,8 @@
   wall clock, publish time the header stamp. Malformed payloads and keys outside the layout are
   counted, not recorded (they have no schema).
 - Metadata record "swarm": run id, source, endpoints, plus package versions and git commit
-  (``recording.default_metadata``). The plant's Topology/RunSummary carry no scenario text, so
-  the recording names its scenario only through the RunSummary.
+  (``recording.default_metadata``); metadata record "scenario" (name, effective TOML, seed)
+  from the plant's ScenarioInfo, published before tick 0.
 - SIGINT/SIGTERM: stop receiving, write what is queued, finalise the file, print
   ``RECORDED {json}`` (messages per topic, malformed counts) and exit 0. After a SIGKILL the
   file is readable up to its last chunk (``swarm recover``).
@@ -85,6 +85,10 @@ class Recorder:
                 )
             return
         self.rec.write(topic, m, log_time_ns=t_ns)
+        if cls is msg.ScenarioInfo:  # what was flown, as a metadata record too
+            self.rec.add_metadata(
+                "scenario", {"name": m.name, "toml": m.scenario_toml, "seed": str(m.seed)}
+            )
         if self.live is not None:
             try:
                 self.live.log_message(topic, m)

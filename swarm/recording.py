@@ -262,6 +262,13 @@ class McapRecorder:
                 self._messages, self._chunks, self._flushed_messages, dict(self._per_topic)
             )
 
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Add a metadata record ``name`` (e.g. the scenario once it is known)."""
+        with self._locked():
+            if self._closed:
+                raise RecorderClosedError(f"{self.path} is closed")
+            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
     def write(
         self,
         topic: str,

@@ -177,7 +177,7 @@ def test_unknown_schema_version(cls: type[Message], version: int) -> None:
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 def test_non_finite_floats_anywhere(cls: type[Message], bad: float) -> None:
     paths = _float_paths(sm.example(cls))
-    if cls not in (sm.JoinRequest, sm.Topology, sm.FaultCounters):  # no float fields there
+    if cls not in (sm.JoinRequest, sm.Topology, sm.FaultCounters, sm.ScenarioInfo):  # no floats
         assert paths
     for path in paths:
         msg = sm.example(cls)

@@ -66,6 +66,7 @@ def test_every_published_message_is_recorded(recorded):
     counts = topic_counts(path)  # from the finalised file's statistics
     rec = load_recording(path)
     expected = {"/plant/state": TICKS, "/plant/summary": 1, "/plant/topology": 1}
+    expected["/plant/scenario"] = 1
     for j, u in enumerate(UAVS):
         for t in ("measurement", "command", "state"):
             expected[f"/uav/{u}/{t}"] = TICKS
@@ -87,6 +88,9 @@ def test_every_published_message_is_recorded(recorded):
     assert report["per_topic"] == counts
     # the file reads back message by message, too (not only its summary section)
     assert {t: rec.counts[t] for t in expected} == expected
+    scenario = read_metadata(path)["scenario"]  # what was flown, from the plant
+    assert scenario["name"] == "paper" and scenario["seed"] == "0"
+    assert "horizon_predict = 5" in scenario["toml"]
     meta = read_metadata(path)["swarm"]
     assert meta["run_id"] == RUN and meta["git_commit"] and meta["mcap"]
 

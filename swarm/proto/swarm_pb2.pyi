@@ -21,6 +21,7 @@ class MsgType(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     MSG_TYPE_TOPOLOGY: _ClassVar[MsgType]
     MSG_TYPE_RUN_SUMMARY: _ClassVar[MsgType]
     MSG_TYPE_FAULT_COUNTERS: _ClassVar[MsgType]
+    MSG_TYPE_SCENARIO_INFO: _ClassVar[MsgType]
 
 class Mode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -55,6 +56,7 @@ MSG_TYPE_JOIN_REPLY: MsgType
 MSG_TYPE_TOPOLOGY: MsgType
 MSG_TYPE_RUN_SUMMARY: MsgType
 MSG_TYPE_FAULT_COUNTERS: MsgType
+MSG_TYPE_SCENARIO_INFO: MsgType
 MODE_UNSPECIFIED: Mode
 MODE_NORMAL: Mode
 MODE_DEAD_RECKONING: Mode
@@ -394,3 +396,15 @@ class FaultCounters(_message.Message):
     header: Header
     rules: _containers.RepeatedCompositeFieldContainer[FaultRule]
     def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., rules: _Optional[_Iterable[_Union[FaultRule, _Mapping]]] = ...) -> None: ...
+
+class ScenarioInfo(_message.Message):
+    __slots__ = ("header", "name", "scenario_toml", "seed")
+    HEADER_FIELD_NUMBER: _ClassVar[int]
+    NAME_FIELD_NUMBER: _ClassVar[int]
+    SCENARIO_TOML_FIELD_NUMBER: _ClassVar[int]
+    SEED_FIELD_NUMBER: _ClassVar[int]
+    header: Header
+    name: str
+    scenario_toml: str
+    seed: int
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., name: _Optional[str] = ..., scenario_toml: _Optional[str] = ..., seed: _Optional[int] = ...) -> None: ...
