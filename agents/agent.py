@@ -13,6 +13,7 @@ import logging
 import os
 import queue
 import signal
+import socket
 import sys
 import threading
 import time
@@ -148,6 +149,8 @@ class Agent:
             self.pred_sub = None
         with self.cond:
             self.buffer.clear()
+            if tick > 0:
+                self.ctrl.new_reference_source()
             self.pred_id = pred_id
             self.subscribed_from_tick = tick
         if pred_id:
@@ -303,9 +306,19 @@ class Agent:
         return 0
 
 
+def warm_up(solver: str | None) -> None:
+    """Load the compiled kernels (numba's disk cache, or compile them) before joining: a cold
+    agent would spend its first ticks compiling and miss the lockstep deadlines."""
+    sc = cfg.load("paper")
+    ctrl = Controller(sc, solver)
+    ctrl.step(np.array(sc.fleet.initial_poses[0]), trajectory_of(sc).at(0.0))
+    network_trace(ctrl)  # the paper network's kernels too (Fig 9 trace)
+
+
 def serve(args: argparse.Namespace) -> int:
     run_id = keys.validate_run_id(args.run_id)
-    name = args.name or f"{args.role}-{os.getpid()}"
+    name = args.name or f"{args.role}-{socket.gethostname()}-{os.getpid()}"
+    warm_up(args.solver)
     with Bus(
         mode=args.mode, connect=args.connect, listen=args.listen,
         config_file=args.zenoh_config, connect_timeout_s=args.join_timeout,

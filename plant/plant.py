@@ -33,7 +33,7 @@ from swarm.world import World, spawn_pose
 
 log = logging.getLogger("swarm.plant")
 
-JOIN_TOKEN_TIMEOUT_S = 10.0  # a joined agent must declare its liveliness token within this
+JOIN_TOKEN_TIMEOUT_S = 120.0  # a joined agent declares its liveliness token within this
 DEPARTURE_GRACE_S = 3.0  # default: a token must stay gone this long (router restarts drop tokens)
 
 

@@ -122,6 +122,14 @@ class Controller:
         vs = sc.vehicle
         self._limits = (vs.v_min_mps, vs.v_max_mps, vs.omega_max_radps)
 
+    def new_reference_source(self) -> None:
+        """The reference now comes from another UAV (the chain re-linked): its error jumps,
+        which the observer (eq 27) would read as a huge disturbance. Restart the estimate
+        (d_hat = 0 at the next step, as at the start)."""
+        self._pending = None
+        if self.observer is not None:
+            self.observer.z = None
+
     def _close_sample(self, applied: tuple[float, float] | None) -> None:
         """Advance the observer over the previous sample (eq 28) with the input applied:
         ours, or ``applied`` (v [m/s], omega [rad/s]) when the plant held another command."""
