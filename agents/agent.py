@@ -224,6 +224,14 @@ class Agent:
             step = self.ctrl.step(pose, ref, held)
             v, w = step.v_mps, step.omega_radps
         u = self.uav_id
+        # The command first: the plant waits for it; the state is for the follower's next
+        # ticks (D >= 1), the telemetry for the recorder.
+        plan = step.plan if step is not None else np.zeros((0, 2))
+        cmd = msg.new(
+            msg.Command, self.run_id, k, stamp, u, v_mps=v, omega_radps=w,
+            plan_v_mps=plan[:, 0].tolist(), plan_omega_radps=plan[:, 1].tolist(),
+        )  # fmt: skip
+        self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd))
         state = msg.new(
             msg.AgentState, self.run_id, k, stamp, u, x_m=pose[0], y_m=pose[1],
             theta_rad=pose[2], v_mps=v, omega_radps=w, predecessor_id=self.pred_id, mode=mode,
@@ -232,12 +240,6 @@ class Agent:
         )  # fmt: skip
         self.bus.put(keys.state_key(self.run_id, u), msg.encode(state))
         self.last_v = v
-        plan = step.plan if step is not None else np.zeros((0, 2))
-        cmd = msg.new(
-            msg.Command, self.run_id, k, stamp, u, v_mps=v, omega_radps=w,
-            plan_v_mps=plan[:, 0].tolist(), plan_omega_radps=plan[:, 1].tolist(),
-        )  # fmt: skip
-        self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd))
         if step is not None:
             self._telemetry(k, stamp, step, mode, stale)
             if k == self.sc.solver.trace_tick:
