@@ -25,8 +25,7 @@ from swarm import keys
 from swarm import messages as msg
 from swarm.controller import Controller
 from swarm.faults import injector_from_args, safe_mode_settings
-from swarm.formation import BufferedReference, PredecessorBuffer
-from swarm.model import unicycle_exact, wrap_angle
+from swarm.formation import BridgingBuffer
 from swarm.proto import swarm_pb2 as pb
 from swarm.sim import network_trace
 from swarm.trajectories import trajectory_of
@@ -37,61 +36,12 @@ log = logging.getLogger("swarm.agent")
 STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
                 2: pb.SOLVER_STATUS_PRIMAL_INFEASIBLE, 3: pb.SOLVER_STATUS_NUMERICAL_ERROR,
                 4: pb.SOLVER_STATUS_INVALID_INPUT}  # fmt: skip
-MAX_BRIDGE_TICKS = 2  # longer gaps: the plain dead reckoning of PredecessorBuffer
 SAFE_DECEL_MPS2 = 1.0  # safe mode slows at this rate: a follower keeps its distance
 PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
 
 
 class JoinFailed(RuntimeError):
     pass
-
-
-def applied_speeds(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, float]:
-    """(v, omega) of the unicycle arc from pose ``a`` to pose ``b`` in ``dt_s`` (eq 1 inverted)."""
-    dth = float(wrap_angle(b[2] - a[2]))
-    chord = float(np.hypot(b[0] - a[0], b[1] - a[1]))
-    arc = chord if abs(dth) < 1e-9 else chord * dth / (2.0 * np.sin(dth / 2.0))
-    return arc / dt_s, dth / dt_s
-
-
-class BridgingBuffer(PredecessorBuffer):
-    """The predecessor buffer, bridging a lost state better than plain dead reckoning.
-
-    The follower lags its predecessor by D ticks, so when the state of tick j = k - D is lost
-    the states of j + 1 .. k - 1 have usually arrived: the pose is interpolated on the
-    unicycle arc through the nearest received states before and after j, and the speeds
-    linearly. With nothing after j, it is dead-reckoned from the last state with its commanded
-    speeds corrected by the disturbance seen over the tick before (applied minus commanded).
-    Plain dead reckoning lets the disturbance observer mistake the prediction error for a
-    disturbance and amplify it down the chain (measured under 30 % loss: see tests/test_faults).
-    """
-
-    def reference(self, k: int) -> BufferedReference | None:
-        st, j = self._states, self.wanted_tick(k)
-        before = [t for t in st if t < j]
-        if not st or j in st or not before:
-            return super().reference(k)
-        j0 = max(before)
-        a, dt = st[j0], self.dt_s
-        after = [t for t in st if t > j]
-        if not after and j - j0 > MAX_BRIDGE_TICKS:  # silent (dead?) predecessor: plain DR
-            return super().reference(k)
-        if after:
-            j1 = min(after)
-            b = st[j1]
-            v, w = applied_speeds(a, b, (j1 - j0) * dt)
-            pose = unicycle_exact(a[:3], v, w, (j - j0) * dt)
-            f = (j - j0) / (j1 - j0)
-            vw = (1.0 - f) * a[3:5] + f * b[3:5]
-        else:
-            v, w = float(a[3]), float(a[4])
-            if j0 - 1 in st:
-                prev = st[j0 - 1]
-                va, wa = applied_speeds(prev, a, dt)
-                v, w = v + va - prev[3], w + wa - prev[4]
-            pose = unicycle_exact(a[:3], v, w, (j - j0) * dt)
-            vw = np.array([v, w])
-        return BufferedReference(np.r_[pose[0], pose[1], wrap_angle(pose[2]), vw], j0, j - j0)
 
 
 def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout_s: float):

@@ -452,12 +452,8 @@ class Plant:
                     sc.scenario.duration_s,
                 )
             )
-        ids = sorted(self.chain.ever)
-        pos = np.full((len(self.truth), len(ids), 2), np.nan)
-        for k, poses in enumerate(self.truth):
-            for j, u in enumerate(ids):
-                if u in poses:
-                    pos[k, j] = poses[u][:2]
+        ids, pose = self.trajectory()
+        pos = pose[:, :, :2]
         return RunSummary(
             scenario=sc.scenario.name,
             solver=sc.solver.kind,

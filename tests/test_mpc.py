@@ -117,3 +117,23 @@ def test_shift_row_multipliers():
         blk = y[g * 10 : (g + 1) * 10]
         assert np.allclose(s[g * 10 : g * 10 + 8], blk[2:])
         assert np.allclose(s[g * 10 + 8 : (g + 1) * 10], blk[8:])
+
+
+def test_qp_build_matches_the_independent_numpy_assembly():
+    # swarm.qp.mpc_qp assembles the same QP densely with numpy (written separately, for the
+    # solver tests): the compiled incremental build must agree with it.
+    from swarm.qp import mpc_qp
+
+    for seed in range(5):
+        P, q, G, h, lb, ub = mpc_qp(np.random.default_rng(seed), v_r=12.0 + seed, omega_r=0.05)
+        rng = np.random.default_rng(seed)  # replay the generator's draws of u(k-1) and e
+        u_prev = rng.uniform(-1.0, 1.0, 2) * np.array([30.0, math.pi / 4])
+        e = np.array(
+            [10.0 * rng.standard_normal(), 10.0 * rng.standard_normal(), rng.uniform(-0.5, 0.5)]
+        )
+        prob = MpcProblem(_weights(5, 5))
+        prob.update(12.0 + seed, 0.05, e, u_prev)
+        assert np.allclose(prob.P, P, rtol=1e-12, atol=1e-10)
+        assert np.allclose(prob.q, q, rtol=1e-12, atol=1e-9)
+        assert np.array_equal(prob.G, G) and np.allclose(prob.h, h)
+        assert np.array_equal(prob.lb, lb) and np.array_equal(prob.ub, ub)
