@@ -279,6 +279,11 @@ def cmd_sim(args: argparse.Namespace) -> int:
         from swarm.faults import parse_rules
 
         parse_rules(args.faults)  # validates the grammar before running
+        print(
+            "swarm sim: warning: --fault rules are checked but not injected in process yet; "
+            "use `swarm up ... --fault RULE` to fly them",
+            file=sys.stderr,
+        )
     with Progress(sc.ticks, enabled=not args.quiet) as bar:
         res = sim.run(sc, args.solver, progress=bar.update)
     print(format_table(res.summary))
