@@ -26,6 +26,7 @@ from swarm import messages as msg
 from swarm.controller import Controller
 from swarm.faults import injector_from_args, safe_mode_settings
 from swarm.formation import BridgingBuffer
+from swarm.pdnn import solve_with_trajectory
 from swarm.proto import swarm_pb2 as pb
 from swarm.sim import network_trace
 from swarm.trajectories import trajectory_of
@@ -59,6 +60,8 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
             reply = msg.try_decode(msg.JoinReply, raw, drops, run_id=run_id, log=log)
             if reply is None:
                 continue
+            if not reply.accepted and "already flying" in reply.reason:
+                continue  # our old id: the plant has not seen us leave yet; ask again
             if not reply.accepted:
                 raise JoinFailed(f"the plant refused the join: {reply.reason}")
             return reply
@@ -87,6 +90,7 @@ class Agent:
         self.done = threading.Event()
         self.plant_gone_since: float | None = None
         self.wait_s = min(2.0, 0.5 * self.dt)
+        self._trace_qp: tuple | None = None
         # Safe mode after safe_after_s without predecessor data (scenario [faults] table).
         self.safe_after_s, self.loiter_mps = safe_mode_settings(self.sc)
         self.safe, self.last_v = False, self.sc.vehicle.v_min_mps
@@ -193,11 +197,19 @@ class Agent:
         if step is not None:
             self._telemetry(k, stamp, step, mode, stale)
             if k == self.sc.solver.trace_tick:
-                self._trace(k, stamp)
+                # Kept for the end of the run: running the plain network (hundreds of
+                # iterations) now would delay the next ticks.
+                p = self.ctrl.problem
+                qp = (p.P.copy(), p.q.copy(), p.G, p.h.copy(), p.lb, p.ub)
+                self._trace_qp = (k, stamp, qp)
 
-    def _trace(self, k: int, stamp: int) -> None:
-        """The paper network's state trajectory on this tick's QP (Fig 9), for the recorder."""
-        traj = network_trace(self.ctrl)
+    def _trace(self) -> None:
+        """The paper network's state trajectory on the trace tick's QP (Fig 9), published at
+        the end of the run for the recorder."""
+        if self._trace_qp is None:
+            return
+        k, stamp, qp = self._trace_qp
+        traj = solve_with_trajectory(*qp, tol=self.sc.solver.tol)
         if traj is None:
             return
         t = msg.new(
@@ -255,6 +267,7 @@ class Agent:
             ):
                 log.error("the plant is gone (no liveliness for %.0f s); exiting", PLANT_GONE_S)
                 return 3
+        self._trace()
         return 0
 
 

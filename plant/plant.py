@@ -271,6 +271,10 @@ class Plant:
 
     def run(self) -> RunSummary:
         t_wall = time.perf_counter()
+        # Load the integrator's compiled code now, not during the first (real-time) tick.
+        scratch = World(self.sc, np.random.default_rng(0))
+        scratch.add(1, np.zeros(3))
+        scratch.step(0, np.zeros((1, 2)))
         self.wait_for_agents()
         self.tick_times: list[float] = []
         t_start = time.monotonic()
@@ -318,6 +322,8 @@ class Plant:
                 cmds[i] = self.last_cmd.get(u, (0.0, 0.0))
             self.held = set(missed)
             self.world.step(k, cmds)
+            if k == 0:
+                t_start = time.monotonic()  # the real-time clock starts after tick 0
             self._publish_truth(k, ids, missed)
             if self.progress and (k % 10 == 9 or k + 1 == self.sc.ticks):
                 print(f"PROGRESS {k + 1} {self.sc.ticks}", flush=True)
@@ -349,15 +355,18 @@ class Plant:
         self, k: int, ids: set[int], t_start: float
     ) -> dict[int, tuple[float, float]]:
         got: dict[int, tuple[float, float]] = {}
-        if self.realtime:
-            t_end = t_start + (k + 1) * self.dt / self.speed
-        else:
+        # Real time starts once every UAV sent its first command (tick 0 is waited for as in
+        # lockstep): a UAV without any command would stand still while the others fly on.
+        lockstep = not self.realtime or k == 0
+        if lockstep:
             t_end = time.monotonic() + self.deadline_s
+        else:
+            t_end = t_start + k * self.dt / self.speed
         while True:
             with self.lock:
                 # Only live UAVs are waited for; a departing one is held, not waited on.
                 waiting = {u for u in ids if u not in self.gone_since} - set(got)
-            if not self.realtime and not waiting:
+            if lockstep and not waiting:
                 return got
             left = t_end - time.monotonic()
             if left <= 0:

@@ -74,9 +74,17 @@ class PredecessorBuffer:
         if j in self._states:
             return BufferedReference(self._states[j], j, 0)
         earlier = [t for t in self._states if t < j]
-        if not earlier:  # nothing before it yet: the oldest state received (SPEC §2)
+        if not earlier:
             first = min(self._states)
-            return BufferedReference(self._states[first], first, 0)
+            if j >= first:  # before tick D: the oldest state received (SPEC §2)
+                return BufferedReference(self._states[first], first, 0)
+            # Joined or re-linked mid-run: the first broadcast is newer than tick k - D. Run it
+            # back along its arc rather than chase the predecessor's current pose (that closes
+            # the time gap: 3 m separation measured on a rejoin).
+            s = self._states[first]
+            pose = unicycle_exact(s[:3], s[3], s[4], (j - first) * self.dt_s)
+            ref = np.array([pose[0], pose[1], wrap_angle(pose[2]), s[3], s[4]])
+            return BufferedReference(ref, first, first - j)
         j0 = max(earlier)
         s = self._states[j0]
         pose = unicycle_exact(s[:3], s[3], s[4], (j - j0) * self.dt_s)

@@ -13,6 +13,7 @@ import contextlib
 import ctypes
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm import config as cfg
+from swarm.chaos import ChaosAction, parse_chaos
 from swarm.metrics import RunSummary, UavMetrics, format_table
 from swarm.progress import Progress
 
@@ -103,10 +105,16 @@ class Launcher:
         self.summary: dict | None = None
         self.progress = Progress(self.sc.ticks)
         self.failed: Child | None = None
+        self.chaos = parse_chaos(args.chaos)
+        self.sim_time_s = 0.0
+        self.uav_of: dict[int, Child] = {}  # UAV id -> the agent flying it
+        self.later: list[tuple[float, object]] = []  # (wall time, action) to do later
+        self.expected_exit: set[int] = set()  # pids we killed on purpose
 
     def _on_plant_line(self, child: Child, line: str) -> None:
         if line.startswith("PROGRESS "):
             k, total = line.split()[1:3]
+            self.sim_time_s = int(k) * self.sc.scenario.dt_s
             self.progress.update(int(k), int(total))
         elif line.startswith("SUMMARY "):
             self.summary = json.loads(line[len("SUMMARY ") :])
@@ -152,9 +160,68 @@ class Launcher:
         if a.realtime:
             plant += ["--realtime", "--speed", str(a.speed)]
         self.plant = self.spawn("plant", swarm_cmd(*plant), self._on_plant_line)
+        self.agent_args = [*common, *faults]
         for i in range(self.sc.fleet.count):
-            role = "leader" if i == 0 else "follower"
-            self.spawn(f"agent-{i + 1}", swarm_cmd("agent", "--role", role, *common, *faults))
+            self.spawn_agent("leader" if i == 0 else "follower")
+
+    def spawn_agent(self, role: str, uav_id: int = 0) -> Child:
+        def on_line(child: Child, line: str) -> None:
+            m = re.match(r"swarm agent: UAV (\d+) ", line)
+            if m:
+                self.uav_of[int(m[1])] = child
+
+        n = sum(c.name.startswith("agent") for c in self.children) + 1
+        extra = ["--id", str(uav_id)] if uav_id else []
+        return self.spawn(
+            f"agent-{n}", swarm_cmd("agent", "--role", role, *extra, *self.agent_args), on_line
+        )
+
+    def run_chaos(self) -> None:
+        """Carry out the --chaos actions that are due (sim time from the plant's progress)."""
+        now = time.monotonic()
+        for when, fn in [x for x in self.later if x[0] <= now]:
+            self.later.remove((when, fn))
+            fn()
+        for act in [a for a in self.chaos if a.at_s <= self.sim_time_s]:
+            self.chaos.remove(act)
+            if act.kind == "router":
+                print(
+                    f"swarm up: chaos: restarting the router at t = {act.at_s:g} s", file=sys.stderr
+                )
+                self.expected_exit.add(self.router.proc.pid)
+                self.router.proc.kill()
+                self.router.proc.wait()
+                self.router = self.spawn("router", self.router.argv)
+                continue
+            child = self.uav_of.get(act.uav_id)
+            if child is None or not child.alive():
+                print(f"swarm up: chaos: no live agent flies UAV {act.uav_id}", file=sys.stderr)
+                continue
+            if act.kind == "kill":
+                print(
+                    f"swarm up: chaos: SIGKILL UAV {act.uav_id} at t = {act.at_s:g} s",
+                    file=sys.stderr,
+                )
+                self.expected_exit.add(child.proc.pid)
+                child.proc.kill()
+                if act.restart_after_s is not None:
+                    uid = act.uav_id
+                    self.later.append(
+                        (now + act.restart_after_s, lambda u=uid: self.spawn_agent("follower", u))
+                    )
+            elif act.kind == "stop":
+                print(
+                    f"swarm up: chaos: SIGSTOP UAV {act.uav_id} at t = {act.at_s:g} s",
+                    file=sys.stderr,
+                )
+                child.proc.send_signal(signal.SIGSTOP)
+                self.chaos.append(ChaosAction("cont", act.until_s, act.uav_id))
+            else:  # cont
+                print(
+                    f"swarm up: chaos: SIGCONT UAV {act.uav_id} at t = {act.at_s:g} s",
+                    file=sys.stderr,
+                )
+                child.proc.send_signal(signal.SIGCONT)
 
     def wait(self) -> int:
         t_end = time.monotonic() + self.args.timeout
@@ -162,8 +229,14 @@ class Launcher:
             while True:
                 if not self.plant.alive():
                     break
+                self.run_chaos()
                 for c in self.children:
-                    if c is not self.plant and not c.alive() and c.proc.returncode not in (0, None):
+                    if (
+                        c is not self.plant
+                        and not c.alive()
+                        and c.proc.returncode not in (0, None)
+                        and c.proc.pid not in self.expected_exit
+                    ):
                         self.failed = c
                         return 1
                 if time.monotonic() > t_end:

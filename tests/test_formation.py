@@ -60,3 +60,11 @@ def test_correct_speeds_replaces_a_broadcast():
     buf.push(4, np.array([0, 0, 0, 15.0, 0.1]))
     buf.correct_speeds(4, 14.0, 0.0)
     assert np.allclose(buf.reference(5).ref[3:], [14.0, 0.0])
+
+
+def test_mid_run_link_runs_the_first_state_back_to_tick_k_minus_d():
+    buf = PredecessorBuffer(3, DT)
+    buf.push(20, _states([20])[20])  # re-linked at tick 20: the first broadcast it gets
+    r = buf.reference(20)  # wants tick 17
+    assert r.source_tick == 20 and r.predicted_ticks == 3
+    assert np.allclose(r.ref, _states([17])[17], atol=1e-9)

@@ -1,0 +1,50 @@
+"""`swarm up --chaos`: process faults (issue 6)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import start
+
+from swarm.chaos import ChaosAction, parse_chaos
+from swarm.config import ConfigError
+
+pytestmark = pytest.mark.faults
+
+
+def test_grammar():
+    assert parse_chaos(["kill:3@40+restart:2.5", "stop:2@10-20", "router@100"]) == [
+        ChaosAction("kill", 40.0, 3, restart_after_s=2.5),
+        ChaosAction("stop", 10.0, 2, until_s=20.0),
+        ChaosAction("router", 100.0),
+    ]
+    for bad, needle in [
+        ("kill:3", "expected kill:UAV@T"),
+        ("stop:2@20-10", "must follow"),
+        ("kill:0@5", "UAV ids start at 1"),
+        ("explode:1@2", "expected kill:UAV@T"),
+    ]:
+        with pytest.raises(ConfigError, match=needle):
+            parse_chaos([bad])
+
+
+@pytest.mark.zenoh
+def test_follower_killed_restarted_and_router_restarted_in_real_time(tmp_path):
+    """UAV 3 SIGKILLed at t = 40 s and restarted 3 s later (it asks for its old id and rejoins
+    at the tail); the router killed and restarted at t = 100 s. Real time at 10x."""
+    out = tmp_path / "s.json"
+    proc = start(
+        "up", "paper", "--no-record", "--realtime", "--speed", "10", "--json", str(out),
+        "--chaos", "kill:3@40+restart:3", "--chaos", "router@100", "--timeout", "120",
+    )  # fmt: skip
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err[-3000:]
+    assert "SIGKILL UAV 3" in err and "restarting the router" in err
+    s = json.loads(out.read_text())
+    assert s["departures"] == [3]
+    assert sorted(s["joins"]) == [1, 2, 3, 3]  # UAV 3 twice: it rejoined with its old id
+    assert s["ticks"] == 400
+    for u in s["uavs"]:
+        assert u["final_error_m"] < 0.5, u  # all converged again, the rejoined UAV included
+    assert s["min_separation_m"] > 10.0
