@@ -78,6 +78,15 @@ def router():
     stop(proc)
 
 
+def pytest_sessionstart(session):
+    """Compile the numba kernels once, here, into their on-disk cache: on a fresh checkout the
+    processes the tests start would otherwise all compile at once and miss real-time ticks."""
+    from swarm import config, sim
+
+    for solver in ("dnn", "pdnn", "exact"):
+        sim.run(config.load("paper", ["scenario.duration_s=2"]), solver)
+
+
 def pytest_sessionfinish(session, exitstatus):
     for proc in STARTED:
         if proc.poll() is None:
