@@ -83,10 +83,11 @@ def _add_faults(p: argparse.ArgumentParser) -> None:
 
 
 def _add_zenoh(p: argparse.ArgumentParser) -> None:
+    p.set_defaults(zenoh_process=True)
     p.add_argument(
         "--connect",
         action="append",
-        default=_env_list("SWARM_CONNECT"),
+        default=None,  # SWARM_CONNECT when no --connect is given (see main)
         metavar="ENDPOINT",
         help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable) "
         "[env SWARM_CONNECT]",
@@ -310,9 +311,16 @@ COMMANDS = {
 }
 
 
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    """Parse a command line, environment defaults applied (also used to check compose files)."""
+    args = build_parser().parse_args(argv)
+    if getattr(args, "zenoh_process", False) and args.connect is None:
+        args.connect = _env_list("SWARM_CONNECT")  # --connect replaces it, never adds to it
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parse_args(argv)
     handler = COMMANDS[args.command]
     if isinstance(handler, str):
         import importlib

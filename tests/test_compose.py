@@ -78,14 +78,14 @@ def parse_command(argv: list[str], environment: dict[str, str], monkeypatch):
     is built inside the service's environment: a bad value there fails as it would in
     the container.
     """
-    from swarm.cli import build_parser
+    from swarm.cli import parse_args
 
     for name in [n for n in os.environ if n.startswith("SWARM_")]:
         monkeypatch.delenv(name)
     for name, value in environment.items():
         monkeypatch.setenv(name, value)
     try:
-        return build_parser().parse_args(argv)
+        return parse_args(argv)
     except SystemExit as exc:  # argparse exits on an error
         pytest.fail(f"`swarm {' '.join(argv)}` does not parse (exit {exc.code})")
 
