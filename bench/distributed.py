@@ -13,23 +13,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from swarm.launcher import free_port
+from swarm.launcher import swarm_cmd as swarm
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def swarm(*args: str) -> list[str]:
-    return [sys.executable, "-m", "swarm.cli", *args]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def memory_mb(pid: int) -> tuple[float, float]:

@@ -22,11 +22,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from swarm.launcher import swarm_cmd as swarm
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def swarm(*args: str) -> list[str]:
-    return [sys.executable, "-m", "swarm.cli", *args]
 
 
 def up(tmp: Path, record: bool, i: int) -> tuple[float, float]:

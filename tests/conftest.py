@@ -5,13 +5,13 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
+
+from swarm.launcher import free_port, swarm_cmd
 
 ROOT = Path(__file__).resolve().parents[1]
 STARTED: list[subprocess.Popen] = []
@@ -38,22 +38,12 @@ def marked_processes() -> list[int]:
     return pids
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def swarm_argv(*args: str) -> list[str]:
-    return [sys.executable, "-m", "swarm.cli", *args]
-
-
 def start(*args: str, **kw) -> subprocess.Popen:
     """Start ``swarm ARGS`` as a child of the test process (tracked, killed at the end)."""
     kw.setdefault("stdout", subprocess.PIPE)
     kw.setdefault("stderr", subprocess.PIPE)
     kw.setdefault("text", True)
-    proc = subprocess.Popen(swarm_argv(*args), cwd=ROOT, start_new_session=True, **kw)
+    proc = subprocess.Popen(swarm_cmd(*args), cwd=ROOT, start_new_session=True, **kw)
     STARTED.append(proc)
     return proc
 

@@ -291,23 +291,20 @@ def fault_free():
     return {u.id: u.rms_error_second_half_m for u in res.summary.uavs}
 
 
-def _faulty_run(endpoint: str, run_id: str, rules: list[str]):
-    import json
-
+def _fly(endpoint: str, run_id: str, plant_args, agent_args, watch_key: str, on_sample):
+    """paper-disturbed: the plant and 3 agents (exact solver) on ``endpoint``, ``on_sample``
+    called for every sample on ``watch_key`` meanwhile. Returns the plant's (stdout, stderr)
+    and each agent's (stdout, stderr); asserts that every process exited 0."""
     from conftest import start, stop
 
     from swarm.transport import Bus
 
-    fa = [x for r in rules for x in ("--fault", r)]
-    published: dict[int, bytes] = {}
     with Bus(connect=[endpoint]) as bus:
-        bus.subscribe(keys.faults_key(run_id), lambda k, p: published.__setitem__(
-            msg.peek_header(p).uav_id, p))  # fmt: skip
+        bus.subscribe(watch_key, on_sample)
         plant = start(
-            "plant", "paper-disturbed", "--connect", endpoint, "--run-id", run_id,
-            "--deadline-ms", "200", *fa,
-        )  # fmt: skip
-        common = ("--connect", endpoint, "--run-id", run_id, "--solver", "exact", *fa)
+            "plant", "paper-disturbed", "--connect", endpoint, "--run-id", run_id, *plant_args
+        )
+        common = ("--connect", endpoint, "--run-id", run_id, "--solver", "exact", *agent_args)
         agents = [start("agent", "--role", r, *common) for r in ("leader", "follower", "follower")]
         try:
             out, err = plant.communicate(timeout=180)
@@ -318,6 +315,21 @@ def _faulty_run(endpoint: str, run_id: str, rules: list[str]):
                 stop(p)
         time.sleep(0.3)  # the agents' final counters
     assert [a.returncode for a in agents] == [0, 0, 0], [e[-2000:] for _, e in outs]
+    return out, err, outs
+
+
+def _faulty_run(endpoint: str, run_id: str, rules: list[str]):
+    import json
+
+    fa = [x for r in rules for x in ("--fault", r)]
+    published: dict[int, bytes] = {}
+
+    def on_faults(k, p):
+        published[msg.peek_header(p).uav_id] = p
+
+    out, err, outs = _fly(
+        endpoint, run_id, ["--deadline-ms", "200", *fa], fa, keys.faults_key(run_id), on_faults
+    )
     line = next(ln for ln in out.splitlines() if ln.startswith("SUMMARY "))
     summary = json.loads(line[len("SUMMARY ") :])
     own = {}
@@ -360,30 +372,17 @@ def test_partition_of_the_leaders_state_enters_and_leaves_safe_mode(router):
     safe_after_s = 2 s, leaves it by itself when they return; the run completes, UAVs apart."""
     import json
 
-    from conftest import start, stop
-
-    from swarm.transport import Bus
-
     run_id = "part"
     rule = ["--fault", "partition:uav/1/state:from_s=60,to_s=70"]
     modes: dict[int, int] = {}
-    with Bus(connect=[router]) as bus:
-        bus.subscribe(keys.state_key(run_id, 2), lambda k, p: modes.__setitem__(
-            msg.peek_header(p).tick, msg.decode(msg.AgentState, p).mode))  # fmt: skip
-        plant = start(
-            "plant", "paper-disturbed", "--connect", router, "--run-id", run_id,
-            "--set", "faults.safe_after_s=2", *rule,
-        )  # fmt: skip
-        common = ("--connect", router, "--run-id", run_id, "--solver", "exact", *rule)
-        agents = [start("agent", "--role", r, *common) for r in ("leader", "follower", "follower")]
-        try:
-            out, err = plant.communicate(timeout=180)
-            assert plant.returncode == 0, err[-3000:]
-            outs = [a.communicate(timeout=30) for a in agents]
-        finally:
-            for p in (plant, *agents):
-                stop(p)
-    assert [a.returncode for a in agents] == [0, 0, 0], [e[-2000:] for _, e in outs]
+
+    def on_state(k, p):
+        modes[msg.peek_header(p).tick] = msg.decode(msg.AgentState, p).mode
+
+    out, _, _ = _fly(
+        router, run_id, ["--set", "faults.safe_after_s=2", *rule], rule,
+        keys.state_key(run_id, 2), on_state,
+    )  # fmt: skip
     summary = json.loads(next(ln for ln in out.splitlines() if ln.startswith("SUMMARY "))[8:])
     # dt 0.5 s, D = 3: UAV 2 wants tick k - 3; states of ticks 120..139 are lost.
     safe = sorted(k for k, m in modes.items() if m == msg.Mode.Value("MODE_SAFE"))
