@@ -24,9 +24,9 @@ from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
 from swarm.controller import Controller
-from swarm.faults import injector_from_args, safe_mode_settings
-from swarm.formation import BridgingBuffer
+from swarm.faults import injector_from_args, parse_rules
 from swarm.pdnn import solve_with_trajectory
+from swarm.pilot import Pilot
 from swarm.proto import swarm_pb2 as pb
 from swarm.sim import network_trace
 from swarm.trajectories import trajectory_of
@@ -37,7 +37,6 @@ log = logging.getLogger("swarm.agent")
 STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
                 2: pb.SOLVER_STATUS_PRIMAL_INFEASIBLE, 3: pb.SOLVER_STATUS_NUMERICAL_ERROR,
                 4: pb.SOLVER_STATUS_INVALID_INPUT}  # fmt: skip
-SAFE_DECEL_MPS2 = 1.0  # safe mode slows at this rate: a follower keeps its distance
 PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
 
 
@@ -76,25 +75,21 @@ class Agent:
         self.bus, self.run_id = bus, run_id
         self.uav_id = reply.uav_id
         self.sc = cfg.loads(reply.scenario_toml)
-        self.ctrl = Controller(self.sc, solver)
-        self.trajectory = trajectory_of(self.sc)
+        self.pilot = Pilot(self.sc, solver)
         self.dt = self.sc.scenario.dt_s
-        self.buffer = BridgingBuffer(self.sc.formation.time_gap_ticks, self.dt)
         self.cond = threading.Condition()
         self.inbox = inbox
         self.drops = msg.DropCounter()
-        self.pred_id = 0
         self.pred_sub = None
-        self.subscribed_from_tick = 0
-        self.last_tick = -1
         self.done = threading.Event()
         self.plant_gone_since: float | None = None
         self.wait_s = min(2.0, 0.5 * self.dt)
         self._trace_qp: tuple | None = None
-        # Safe mode after safe_after_s without predecessor data (scenario [faults] table).
-        self.safe_after_s, self.loiter_mps = safe_mode_settings(self.sc)
-        self.safe, self.last_v = False, self.sc.vehicle.v_min_mps
         self._relink(reply.predecessor_id, 0)
+
+    @property
+    def pred_id(self) -> int:
+        return self.pilot.pred_id
 
     # ------------------------------------------------------------------ wiring
     def _relink(self, pred_id: int, tick: int) -> None:
@@ -102,11 +97,7 @@ class Agent:
             self.bus.unsubscribe(self.pred_sub)
             self.pred_sub = None
         with self.cond:
-            self.buffer.clear()
-            if tick > 0:
-                self.ctrl.new_reference_source()
-            self.pred_id = pred_id
-            self.subscribed_from_tick = tick
+            self.pilot.relink(pred_id, tick)
         if pred_id:
             self.pred_sub = self.bus.subscribe(keys.state_key(self.run_id, pred_id), self._on_state)
         log.info("UAV %d follows %s", self.uav_id, pred_id or "the mission trajectory")
@@ -116,10 +107,10 @@ class Agent:
         if s is None or s.header.uav_id != self.pred_id:
             return
         with self.cond:
-            tick = s.header.tick
-            self.buffer.push(tick, np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps]))
-            if s.prev_command_held:  # the previous broadcast's speeds were not the ones flown
-                self.buffer.correct_speeds(tick - 1, s.applied_v_mps, s.applied_omega_radps)
+            state = np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps])
+            # prev_command_held: the previous broadcast's speeds were not the ones flown.
+            flown = (s.applied_v_mps, s.applied_omega_radps) if s.prev_command_held else None
+            self.pilot.on_state(s.header.tick, state, flown)
             self.cond.notify_all()
 
     def on_plant_alive(self, key: str, alive: bool) -> None:
@@ -131,75 +122,50 @@ class Agent:
         self.plant_gone_since = None if alive else time.monotonic()
 
     # ------------------------------------------------------------------ control
-    def reference(self, k: int):
-        """(ref (5,), staleness_ticks, mode) for tick k."""
+    def _wait_for_reference(self, k: int) -> None:
+        """Give the predecessor's state of tick k - D a moment to arrive before bridging it."""
         if self.pred_id == 0:
-            return self.trajectory.at(k * self.dt), 0, pb.MODE_NORMAL
-        j = self.buffer.wanted_tick(k)
+            return
+        buf = self.pilot.buffer
+        j = buf.wanted_tick(k)
         with self.cond:
-            if j >= self.subscribed_from_tick:  # a later state arrived: j's is lost, bridge it
-                self.cond.wait_for(
-                    lambda: self.buffer.has(j) or self.buffer.latest_tick > j, timeout=self.wait_s
-                )
-            elif len(self.buffer) == 0:  # just re-linked: the predecessor's next broadcast
-                self.cond.wait_for(lambda: len(self.buffer) > 0, timeout=self.wait_s)
-            br = self.buffer.reference(k)
-        if br is None:
-            return None, 0, pb.MODE_SAFE
-        stale = br.predicted_ticks
-        return br.ref, stale, pb.MODE_NORMAL if stale == 0 else pb.MODE_DEAD_RECKONING
+            if j >= self.pilot.subscribed_from_tick:  # a later state arrived: j's is lost
+                self.cond.wait_for(lambda: buf.has(j) or buf.latest_tick > j, timeout=self.wait_s)
+            elif len(buf) == 0:  # just re-linked: the predecessor's next broadcast
+                self.cond.wait_for(lambda: len(buf) > 0, timeout=self.wait_s)
 
     def on_measurement(self, m) -> None:
         k = m.header.tick
-        if k <= self.last_tick:
+        if k <= self.pilot.last_tick:
             return  # duplicate or from the past
-        self.last_tick = k
         pose = np.array([m.x_m, m.y_m, m.theta_rad])
-        ref, stale, mode = self.reference(k)
-        stamp = m.header.stamp_ns
-        if ref is not None and stale * self.dt > self.safe_after_s:
-            ref, mode = None, pb.MODE_SAFE
-            if not self.safe:
-                log.warning("UAV %d: predecessor silent %d ticks: safe mode", self.uav_id, stale)
-            self.safe = True
-            # Safe mode: hold heading, slow gently to the loiter speed (followers keep apart).
-            dv = SAFE_DECEL_MPS2 * self.dt
-            v = min(max(self.loiter_mps, self.last_v - dv), self.last_v + dv)
-            w, step = 0.0, None
-        elif ref is None:
-            # No reference at all yet: hold heading at the scenario's minimum speed.
-            v, w = self.sc.vehicle.v_min_mps, 0.0
-            step = None
-        else:
-            if self.safe:
-                log.info("UAV %d: predecessor back: leaving safe mode", self.uav_id)
-                self.safe = False
-            held = (m.applied_v_mps, m.applied_omega_radps) if m.command_held else None
-            step = self.ctrl.step(pose, ref, held)
-            v, w = step.v_mps, step.omega_radps
-        u = self.uav_id
+        self._wait_for_reference(k)
+        held = (m.applied_v_mps, m.applied_omega_radps) if m.command_held else None
+        with self.cond:
+            out = self.pilot.step(k, pose, held)
+        if out is None:
+            return
+        u, stamp, plan = self.uav_id, m.header.stamp_ns, out.plan
         # The command first: the plant waits for it; the state is for the follower's next
         # ticks (D >= 1), the telemetry for the recorder.
-        plan = step.plan if step is not None else np.zeros((0, 2))
         cmd = msg.new(
-            msg.Command, self.run_id, k, stamp, u, v_mps=v, omega_radps=w,
+            msg.Command, self.run_id, k, stamp, u, v_mps=out.v_mps, omega_radps=out.omega_radps,
             plan_v_mps=plan[:, 0].tolist(), plan_omega_radps=plan[:, 1].tolist(),
         )  # fmt: skip
         self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd))
         state = msg.new(
             msg.AgentState, self.run_id, k, stamp, u, x_m=pose[0], y_m=pose[1],
-            theta_rad=pose[2], v_mps=v, omega_radps=w, predecessor_id=self.pred_id, mode=mode,
-            prev_command_held=m.command_held, applied_v_mps=m.applied_v_mps,
-            applied_omega_radps=m.applied_omega_radps,
+            theta_rad=pose[2], v_mps=out.v_mps, omega_radps=out.omega_radps,
+            predecessor_id=self.pred_id, mode=int(out.mode), prev_command_held=m.command_held,
+            applied_v_mps=m.applied_v_mps, applied_omega_radps=m.applied_omega_radps,
         )  # fmt: skip
         self.bus.put(keys.state_key(self.run_id, u), msg.encode(state))
-        self.last_v = v
-        if step is not None:
-            self._telemetry(k, stamp, step, mode, stale)
+        if out.step is not None:
+            self._telemetry(k, stamp, out.step, int(out.mode), out.stale_ticks)
             if k == self.sc.solver.trace_tick:
                 # Kept for the end of the run: running the plain network (hundreds of
                 # iterations) now would delay the next ticks.
-                p = self.ctrl.problem
+                p = self.pilot.ctrl.problem
                 qp = (p.P.copy(), p.q.copy(), p.G, p.h.copy(), p.lb, p.ub)
                 self._trace_qp = (k, stamp, qp)
 
@@ -251,7 +217,7 @@ class Agent:
                 return
             links = {ln.uav_id: ln.predecessor_id for ln in t.links}
             if self.uav_id in links and links[self.uav_id] != self.pred_id:
-                self._relink(links[self.uav_id], self.last_tick + 1)
+                self._relink(links[self.uav_id], self.pilot.last_tick + 1)
         elif tag == "summary" and msg.try_decode(
             msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log
         ):
@@ -283,11 +249,11 @@ def warm_up(solver: str | None) -> None:
 def serve(args: argparse.Namespace) -> int:
     run_id = keys.validate_run_id(args.run_id)
     name = args.name or f"{args.role}-{socket.gethostname()}-{os.getpid()}"
+    parse_rules(list(args.faults or []))  # a bad --fault fails now, not after the join
     warm_up(args.solver)
     with Bus(
         mode=args.mode, connect=args.connect, listen=args.listen,
-        config_file=args.zenoh_config, connect_timeout_s=args.join_timeout,
-        faults=injector_from_args(args, None, "agent"),
+        config_file=args.zenoh_config, connect_timeout_s=args.join_timeout, linger_s=0.5,
     ) as bus:  # fmt: skip
         inbox: queue.Queue = queue.Queue()
         # Run-wide topics first, so no topology published right after the join is missed.
@@ -295,8 +261,11 @@ def serve(args: argparse.Namespace) -> int:
         bus.subscribe_queue(keys.summary_key(run_id), inbox, "summary")
         reply = join(bus, run_id, args.role, args.id, name, args.join_timeout)
         agent = Agent(bus, run_id, reply, args.solver, inbox)
-        if bus.faults is not None:  # per-UAV random streams; sim time of partitions
-            bus.faults.bind(uav_id=agent.uav_id, dt_s=agent.dt)
+        # The fault injector once the scenario is known (its [faults] rules and seed, the sim
+        # time of partitions), with per-UAV random streams.
+        bus.faults = injector_from_args(args, agent.sc, "agent")
+        if bus.faults is not None:
+            bus.faults.bind(uav_id=agent.uav_id)
         stop = agent.done
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: stop.set())

@@ -25,6 +25,7 @@ from plant.membership import Chain, JoinRefused
 from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
+from swarm.command_hold import CommandHold
 from swarm.faults import injector_from_args, safe_mode_settings
 from swarm.metrics import RunSummary, min_separation, uav_metrics
 from swarm.proto import swarm_pb2 as pb
@@ -81,7 +82,6 @@ class Plant:
         self.alive: set[int] = set()
         self.gone_since: dict[int, float] = {}
         self.pending_add: list[tuple[int, np.ndarray]] = []
-        self.last_cmd: dict[int, tuple[float, float]] = {}
         self.logs: dict[int, UavLog] = {}
         self.command_misses = 0
         self.commands_rejected = 0
@@ -94,12 +94,8 @@ class Plant:
         self.held: set[int] = set()  # UAVs whose last sample ran on a held command
         self.assigned: dict[tuple[str, int], tuple[int, np.ndarray]] = {}  # (name, pid) -> id
         self.joined_at: dict[int, float] = {}
-        self.miss_streak: dict[int, int] = {}
-        self.plans: dict[int, list[tuple[float, float]]] = {}  # from each UAV's last command
-        self.safe_commands = 0
-        self.planned_commands = 0
-        _, self.loiter_mps = safe_mode_settings(sc)
-        self.command_timeout_s = command_timeout_s
+        _, loiter_mps = safe_mode_settings(sc)
+        self.hold = CommandHold(self.dt, command_timeout_s, loiter_mps)
 
     # ------------------------------------------------------------------ membership
     def on_join(self, payload: bytes) -> bytes:
@@ -206,7 +202,7 @@ class Plant:
                     self.alive.discard(uid)
                     if uid in self.world.uav_ids:
                         self.world.remove(uid)
-                    self.last_cmd.pop(uid, None)
+                    self.hold.forget(uid)
                     departed.append(uid)
                     self.departures.append(uid)
                     log.warning(
@@ -299,8 +295,8 @@ class Plant:
                     u,
                     predecessor_id=preds[u],
                     command_held=u in self.held,
-                    applied_v_mps=self.last_cmd.get(u, (0.0, 0.0))[0],
-                    applied_omega_radps=self.last_cmd.get(u, (0.0, 0.0))[1],
+                    applied_v_mps=self.hold.command(u)[0],
+                    applied_omega_radps=self.hold.command(u)[1],
                     x_m=p[0],
                     y_m=p[1],
                     theta_rad=p[2],
@@ -313,13 +309,12 @@ class Plant:
             missed = []
             for i, u in enumerate(ids):
                 if u in got:
-                    self.last_cmd[u] = got[u]
-                    self.miss_streak[u] = 0
+                    self.hold.received(u, *got[u])
                 else:
                     self.command_misses += 1
                     missed.append(u)
-                    self._hold(u)
-                cmds[i] = self.last_cmd.get(u, (0.0, 0.0))
+                    self.hold.missed(u)
+                cmds[i] = self.hold.command(u)
             self.held = set(missed)
             self.world.step(k, cmds)
             if k == 0:
@@ -334,27 +329,10 @@ class Plant:
         self.bus.put(keys.summary_key(self.run_id), msg.encode(self._summary_msg(summary)))
         return summary
 
-    def _hold(self, u: int) -> None:
-        """A missing command: the next command the UAV planned (sent with its last command),
-        else a zero-order hold of the last one; after command_timeout_s of silence a safe
-        command (no turn, loiter speed) so a silent UAV flies predictably."""
-        n = self.miss_streak[u] = self.miss_streak.get(u, 0) + 1
-        plan = self.plans.get(u, [])
-        if n <= len(plan):
-            self.last_cmd[u] = plan[n - 1]
-            self.planned_commands += 1
-        if n * self.dt > self.command_timeout_s:
-            if n * self.dt - self.dt <= self.command_timeout_s:
-                log.warning("UAV %d: no command for %d ticks: safe command", u, n)
-                self.safe_commands += 1
-            v_last = self.last_cmd.get(u, (self.loiter_mps, 0.0))[0]
-            v = max(self.loiter_mps, v_last - self.dt * 1.0)  # slow down at 1 m/s^2
-            self.last_cmd[u] = (v, 0.0)
-
     def _collect_commands(
         self, k: int, ids: set[int], t_start: float
-    ) -> dict[int, tuple[float, float]]:
-        got: dict[int, tuple[float, float]] = {}
+    ) -> dict[int, tuple[float, float, list]]:
+        got: dict[int, tuple[float, float, list]] = {}  # uav -> (v, omega, plan)
         # Real time starts once every UAV sent its first command (tick 0 is waited for as in
         # lockstep): a UAV without any command would stand still while the others fly on.
         lockstep = not self.realtime or k == 0
@@ -408,8 +386,8 @@ class Plant:
                         c.omega_radps,
                     )
                 return
-            got[u] = (c.v_mps, c.omega_radps)
-            self.plans[u] = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))
+            plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))  # equal (decode)
+            got[u] = (c.v_mps, c.omega_radps, plan)
         elif tag == "telemetry":
             t = msg.try_decode(msg.Telemetry, payload, self.drops, run_id=self.run_id, log=log)
             if t is None:
@@ -531,6 +509,7 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         connect=args.connect,
         listen=args.listen,
         config_file=args.zenoh_config,
+        linger_s=0.5,  # the summary and the last counters reach everyone before the close
         faults=injector_from_args(args, sc, "plant"),
     ) as bus:
         plant = Plant(
@@ -575,8 +554,8 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         data.update(
             command_misses=plant.command_misses,
             commands_rejected=plant.commands_rejected,
-            safe_commands=plant.safe_commands,
-            planned_commands=plant.planned_commands,
+            safe_commands=plant.hold.safe_commands,
+            planned_commands=plant.hold.planned_commands,
             departures=plant.departures,
             joins=plant.joins,
             tick_time_p50_s=float(np.percentile(plant.tick_times, 50))
@@ -593,7 +572,6 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             ids, pos = plant.trajectory()
             np.savez_compressed(args.trajectory, uav_ids=ids, pose=pos)
         print("SUMMARY " + json.dumps(data), flush=True)
-        time.sleep(0.5)  # let the summary reach the agents before the session closes
     return 0
 
 

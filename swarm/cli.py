@@ -276,19 +276,22 @@ def cmd_sim(args: argparse.Namespace) -> int:
     from swarm.progress import Progress
 
     sc = config.load(args.scenario, args.overrides)
-    if args.faults:
-        from swarm.faults import parse_rules
+    from swarm.faults import parse_rules, rules_of_scenario
 
-        parse_rules(args.faults)  # validates the grammar before running
-        print(
-            "swarm sim: warning: --fault rules are checked but not injected in process yet; "
-            "use `swarm up ... --fault RULE` to fly them",
-            file=sys.stderr,
-        )
+    rules = parse_rules(args.faults)  # the grammar is checked before anything runs
+    faulted = bool(rules or rules_of_scenario(sc)[0])
     with Progress(sc.ticks, enabled=not args.quiet) as bar:
-        res = sim.run(sc, args.solver, progress=bar.update)
+        if faulted:
+            from swarm import simnet
+
+            res = simnet.run(sc, args.solver, rules=rules, progress=bar.update)
+        else:
+            res = sim.run(sc, args.solver, progress=bar.update)
     print(format_table(res.summary))
     summary = res.summary.to_dict()
+    if res.faults is not None:
+        print(res.faults.format())
+        summary["faults"] = res.faults.to_dict()
     _write_json(args.json, summary)
     if not args.no_record:
         from swarm.sim_outputs import write_outputs

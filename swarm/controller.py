@@ -34,17 +34,23 @@ from swarm.qp import QPResult, QPStatus
 def planned_commands(
     du: np.ndarray, e: np.ndarray, u: np.ndarray, u_c: np.ndarray, u_d: np.ndarray,
     v_r: float, w_r: float, dt_s: float, v_min: float, v_max: float, w_max: float,
+    preview: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """(Nc - 1, 2) planned (v [m/s], omega [rad/s]) from the optimal du (2 Nc,).
 
-    e (3,), u, u_c, u_d (2,) of tick k; the reference speeds are held over the horizon, as
-    in the MPC's prediction."""
+    e (3,), u, u_c, u_d (2,) of tick k. The reference speeds are held over the horizon, as in
+    the MPC's prediction, unless ``preview`` (M, 2) gives those of ticks k+1 .. k+M [m/s,
+    rad/s] (a follower knows its next D references: its predecessor broadcast them already);
+    beyond M the last one is held."""
     a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
     steps = du.reshape(-1, 2)
     out = np.empty((len(steps) - 1, 2))
     e, u, u_c = e.copy(), u.copy(), u_c.copy()
     for j in range(1, len(steps)):
         e = a_bar @ e + b_bar @ u_c
+        if preview is not None and len(preview):
+            v_r, w_r = (float(x) for x in preview[min(j, len(preview)) - 1])
+            a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
         u = u + steps[j]
         u_c = u + u_d
         out[j - 1, 0] = min(max(v_r * math.cos(e[2]) - u_c[0], v_min), v_max)
@@ -119,6 +125,7 @@ class Controller:
         self.u_prev = np.zeros(2)
         self._y_prev: np.ndarray | None = None
         self._pending: tuple | None = None  # the last sample, observer not yet advanced
+        self._last_plan = np.zeros((0, 2))
         vs = sc.vehicle
         self._limits = (vs.v_min_mps, vs.v_max_mps, vs.omega_max_radps)
 
@@ -143,14 +150,57 @@ class Controller:
         if self.observer is not None:
             self.observer.advance(d_hat, e, u_c, v_r, w_r)
 
+    def _close_gap(
+        self, applied: tuple[float, float] | None, gap: int, gap_refs: np.ndarray | None
+    ) -> None:
+        """The measurements of the last ``gap`` samples were lost. Our last command was flown
+        over its sample, then the plant flew our plan (``applied``: what it says it flew over
+        the last one). The observer (eq 27-28) is run over the gap on the errors the model
+        predicts from the inputs flown, and u(k-1) is the last input flown; holding d_hat over
+        the gap instead doubled the leader's error under 20 % measurement loss (measured)."""
+        if self._pending is None:
+            return
+        d_hat, e, u_c, _, v_r, w_r = self._pending
+        self._close_sample(None)
+        dt = self.sc.scenario.dt_s
+        plan = self._last_plan
+        for i in range(gap):
+            a_bar, b_bar = discrete_error_model(v_r, w_r, dt)
+            e = a_bar @ e + b_bar @ (u_c + d_hat)  # the model with the estimated disturbance
+            if gap_refs is not None and i < len(gap_refs):  # the reference speeds of the gap
+                v_r, w_r = float(gap_refs[i][0]), float(gap_refs[i][1])
+            if i == gap - 1 and applied is not None:
+                flown = applied
+            elif len(plan):
+                flown = plan[min(i, len(plan) - 1)]
+            else:
+                flown = (v_r * math.cos(e[2]) - u_c[0], w_r - u_c[1])  # a hold
+            u_c = np.array([v_r * math.cos(e[2]) - flown[0], w_r - flown[1]])
+            if self.observer is not None:
+                d_hat = self.observer.estimate(e)
+                self.observer.advance(d_hat, e, u_c, v_r, w_r)
+            self.u_prev = u_c - (compensation(d_hat) if self.observer is not None else 0.0)
+
     def step(
-        self, pose: np.ndarray, ref: np.ndarray, applied: tuple[float, float] | None = None
+        self,
+        pose: np.ndarray,
+        ref: np.ndarray,
+        applied: tuple[float, float] | None = None,
+        gap_ticks: int = 0,
+        preview: np.ndarray | None = None,
+        gap_refs: np.ndarray | None = None,
     ) -> ControlStep:
         """One sample. pose : (3,) [m, m, rad] measured; ref : (5,) [m, m, rad, m/s, rad/s];
         applied : the (v, omega) the plant applied over the previous sample if it was not the
-        command of our previous step (None: it was)."""
+        command of our previous step (None: it was); gap_ticks : samples since our previous
+        step whose measurements were lost (0: none); preview : (M, 2) the reference speeds of the
+        next ticks if known (for the plan, see :func:`planned_commands`); gap_refs : (gap, 2) the
+        reference speeds of the unmeasured samples, if known."""
         t0 = time.perf_counter_ns()
-        self._close_sample(applied)
+        if gap_ticks > 0:
+            self._close_gap(applied, gap_ticks, gap_refs)
+        else:
+            self._close_sample(applied)
         ref = np.asarray(ref, dtype=float)
         e = tracking_error(ref, np.asarray(pose, dtype=float))
         v_r, w_r = float(ref[3]), float(ref[4])
@@ -186,12 +236,12 @@ class Controller:
             u_c = np.array([v_r * math.cos(e[2]) - v_sat, w_r - w_sat])
         self._pending = (d_hat, e, u_c, u_d, v_r, w_r)
         self.u_prev = u
-        plan = self._plan(qp, e, u, u_c, u_d, v_r, w_r)
+        plan = self._last_plan = self._plan(qp, e, u, u_c, u_d, v_r, w_r, preview)
         return ControlStep(
             v_sat, w_sat, e, ref, u, u_c, d_hat, qp, (time.perf_counter_ns() - t0) * 1e-9, plan
         )
 
-    def _plan(self, qp: QPResult, e, u, u_c, u_d, v_r: float, w_r: float) -> np.ndarray:
+    def _plan(self, qp: QPResult, e, u, u_c, u_d, v_r: float, w_r: float, preview) -> np.ndarray:
         """The commands the MPC plans for ticks k+1 .. k+Nc-1: u(k+j) = u(k) + sum du (eq 19
         continued), e rolled forward with the model the MPC used (eq 5). Sent with the command
         so that the plant can fly the plan while commands are lost (networked MPC): holding
@@ -202,4 +252,4 @@ class Controller:
             return np.zeros((0, 2))
         v_min, v_max, w_max = self._limits
         return planned_commands(qp.x[: 2 * n_c], e, u, u_c, u_d, v_r, w_r, self.sc.scenario.dt_s,
-                                v_min, v_max, w_max)  # fmt: skip
+                                v_min, v_max, w_max, preview)  # fmt: skip

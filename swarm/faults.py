@@ -225,8 +225,12 @@ class FaultInjector:
         uav_id: int = 0,
         publish_period_s: float = PUBLISH_PERIOD_S,
         clock: Callable[[], float] = time.monotonic,
+        timer_thread: bool = True,
     ) -> None:
         self.rules = list(rules)
+        # Without the timer thread (the in-process simulation, on its own clock), delayed and
+        # held messages wait for :meth:`pump`.
+        self.timer_thread = timer_thread
         self.run_id = keys.validate_run_id(run_id)
         self.seed, self.role, self.dt_s = int(seed), role, dt_s
         self.publish_period_s = publish_period_s
@@ -291,6 +295,7 @@ class FaultInjector:
         if not idx:
             out(key, payload)
             return
+        self._tick(payload)  # the counters' header tick: the latest tick seen
         with self._lock:
             sends: list[tuple[float, bytes]] = [(0.0, payload)]  # (delay s, payload)
             for i in idx:
@@ -403,7 +408,7 @@ class FaultInjector:
             if self._closed:
                 return
             heapq.heappush(self._heap, (self._clock() + delay_s, next(self._seq), fn))
-            if self._thread is None:
+            if self._thread is None and self.timer_thread:
                 self._thread = threading.Thread(target=self._timer, name="faults", daemon=True)
                 self._thread.start()
             self._cv.notify()
@@ -445,6 +450,20 @@ class FaultInjector:
 
         with contextlib.suppress(Exception):
             send(keys.faults_key(self.run_id), msg.encode(m))
+
+    def next_due(self) -> float | None:
+        """Clock time of the next delayed or held message, or None."""
+        with self._cv:
+            return self._heap[0][0] if self._heap else None
+
+    def pump(self) -> None:
+        """Deliver the delayed and held messages that are due by the clock (no timer thread)."""
+        while True:
+            with self._cv:
+                if not self._heap or self._heap[0][0] > self._clock():
+                    return
+                _, _, fn = heapq.heappop(self._heap)
+            fn()
 
     def flush(self) -> None:
         """Deliver every delayed or held message now (used at close)."""

@@ -35,6 +35,7 @@ class PredecessorBuffer:
         self.dt_s = float(dt_s)
         self.capacity = max(int(capacity), self.gap + 2)
         self._states: dict[int, np.ndarray] = {}
+        self._flown: dict[int, tuple[float, float]] = {}  # speeds of lost states, if known
         self.latest_tick = -1
 
     def __len__(self) -> int:
@@ -43,6 +44,7 @@ class PredecessorBuffer:
     def clear(self) -> None:
         """Forget everything (the chain re-linked to another predecessor)."""
         self._states.clear()
+        self._flown.clear()
         self.latest_tick = -1
 
     def push(self, tick: int, state: np.ndarray) -> None:
@@ -58,6 +60,14 @@ class PredecessorBuffer:
         and the plant applied others because the command was lost)."""
         if int(tick) in self._states:
             self._states[int(tick)][3:5] = (v_mps, omega_radps)
+        else:  # the state itself was lost: its speeds are known all the same
+            self._flown[int(tick)] = (float(v_mps), float(omega_radps))
+            for old in [t for t in self._flown if t < int(tick) - self.capacity]:
+                del self._flown[old]
+
+    def state(self, tick: int) -> np.ndarray:
+        """The broadcast (5,) of ``tick`` (KeyError if it was not received)."""
+        return self._states[int(tick)]
 
     def has(self, tick: int) -> bool:
         return int(tick) in self._states
@@ -92,7 +102,7 @@ class PredecessorBuffer:
         return BufferedReference(ref, j0, j - j0)
 
 
-MAX_BRIDGE_TICKS = 2  # longer gaps: the plain dead reckoning of PredecessorBuffer
+MAX_BRIDGE_TICKS = 8  # 4 s at the paper's dt; longer: plain dead reckoning (safe mode by then)
 
 
 def applied_speeds(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, float]:
@@ -101,6 +111,26 @@ def applied_speeds(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, fl
     chord = float(np.hypot(b[0] - a[0], b[1] - a[1]))
     arc = chord if abs(dth) < 1e-9 else chord * dth / (2.0 * np.sin(dth / 2.0))
     return arc / dt_s, dth / dt_s
+
+
+def hermite_pose(a: np.ndarray, b: np.ndarray, span_s: float, f: float) -> np.ndarray:
+    """The pose (3,) at fraction f in [0, 1] between the states a and b (5,) ``span_s`` apart:
+    a cubic Hermite curve through both positions with both headings as tangents (speed: the
+    arc's), heading along the curve. One unicycle arc cannot match both end headings when the
+    predecessor manoeuvred in between (1.6 m off over a 1.5 s gap, measured)."""
+    v, _ = applied_speeds(a, b, span_s)
+    m0 = v * span_s * np.array([np.cos(a[2]), np.sin(a[2])])
+    m1 = v * span_s * np.array([np.cos(b[2]), np.sin(b[2])])
+    p0, p1 = np.asarray(a[:2], dtype=float), np.asarray(b[:2], dtype=float)
+    f2, f3 = f * f, f * f * f
+    pos = (2 * f3 - 3 * f2 + 1) * p0 + (f3 - 2 * f2 + f) * m0 + (-2 * f3 + 3 * f2) * p1
+    pos = pos + (f3 - f2) * m1
+    tangent = (6 * f2 - 6 * f) * (p0 - p1) + (3 * f2 - 4 * f + 1) * m0 + (3 * f2 - 2 * f) * m1
+    if np.hypot(*tangent) < 1e-9:  # standing still: interpolate the heading
+        theta = a[2] + f * wrap_angle(b[2] - a[2])
+    else:
+        theta = np.arctan2(tangent[1], tangent[0])
+    return np.array([pos[0], pos[1], wrap_angle(theta)])
 
 
 class BridgingBuffer(PredecessorBuffer):
@@ -115,6 +145,17 @@ class BridgingBuffer(PredecessorBuffer):
     disturbance and amplify it down the chain (measured under 30 % loss: see tests/test_faults).
     """
 
+    def disturbance_seen(self, tick: int) -> tuple[float, float]:
+        """The predecessor's applied minus commanded (v [m/s], omega [rad/s]) over the latest
+        tick t < ``tick`` whose states t and t + 1 both arrived (within MAX_BRIDGE_TICKS), or
+        zero: the disturbance changes slowly, one lost state should not lose its estimate."""
+        st = self._states
+        for t in range(int(tick) - 1, int(tick) - 1 - MAX_BRIDGE_TICKS, -1):
+            if t in st and t + 1 in st:
+                v, w = applied_speeds(st[t], st[t + 1], self.dt_s)
+                return v - float(st[t][3]), w - float(st[t][4])
+        return 0.0, 0.0
+
     def reference(self, k: int) -> BufferedReference | None:
         st, j = self._states, self.wanted_tick(k)
         before = [t for t in st if t < j]
@@ -128,16 +169,12 @@ class BridgingBuffer(PredecessorBuffer):
         if after:
             j1 = min(after)
             b = st[j1]
-            v, w = applied_speeds(a, b, (j1 - j0) * dt)
-            pose = unicycle_exact(a[:3], v, w, (j - j0) * dt)
             f = (j - j0) / (j1 - j0)
-            vw = (1.0 - f) * a[3:5] + f * b[3:5]
+            pose = hermite_pose(a, b, (j1 - j0) * dt, f)
+            vw = np.array(self._flown[j]) if j in self._flown else (1.0 - f) * a[3:5] + f * b[3:5]
         else:
-            v, w = float(a[3]), float(a[4])
-            if j0 - 1 in st:
-                prev = st[j0 - 1]
-                va, wa = applied_speeds(prev, a, dt)
-                v, w = v + va - prev[3], w + wa - prev[4]
+            dv, dw = self.disturbance_seen(j0)
+            v, w = float(a[3]) + dv, float(a[4]) + dw
             pose = unicycle_exact(a[:3], v, w, (j - j0) * dt)
-            vw = np.array([v, w])
+            vw = np.array(self._flown[j]) if j in self._flown else np.array([v, w])
         return BufferedReference(np.r_[pose[0], pose[1], wrap_angle(pose[2]), vw], j0, j - j0)

@@ -4,9 +4,10 @@ One schema serves the Zenoh wire and the MCAP files. Every top-level message car
 `Header` (schema version, message kind, run id, tick, integer-nanosecond stamp, UAV id).
 
 - `encode(msg)` validates and serialises; it raises `EncodeError` for a message we must not send.
-- `decode(cls, payload)` parses and validates; it raises exactly one error type, `DecodeError`,
-  for anything malformed: unparsable bytes, a missing header, the wrong message kind, an unknown
-  schema version, a non-finite float, an undefined enum value or a wrong-sized array.
+- `decode(cls, payload)` checks the payload's CRC-32 trailer, parses and validates; it raises
+  exactly one error type, `DecodeError`, for anything malformed: a corrupted payload (checksum),
+  unparsable bytes, a missing header, the wrong message kind, an unknown schema version, a
+  non-finite float, an undefined enum value or a wrong-sized array.
 - `DropCounter` counts malformed messages per kind and tells the caller when to log (once per
   kind), so a flood of garbage costs a counter increment, not a log line per message.
 - `pose_in_frame` / `frame_transform` build the `foxglove.*` pose messages that Rerun and
@@ -19,7 +20,9 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 import threading
+import zlib
 from collections.abc import Iterable
 from typing import Any, Final, TypeVar
 
@@ -78,6 +81,7 @@ __all__ = [
     "new",
     "peek_header",
     "pose_in_frame",
+    "seal",
     "try_decode",
     "uav_frame_id",
     "validate",
@@ -86,10 +90,11 @@ __all__ = [
 
 # --- schema -------------------------------------------------------------------------------------
 
-SCHEMA_VERSION: Final = 1
-"""Version written by this code; bump on an incompatible change of swarm.proto."""
+SCHEMA_VERSION: Final = 2
+"""Version written by this code; bump on an incompatible change of swarm.proto or the wire
+(2: every wire payload ends with a CRC-32 trailer)."""
 
-SUPPORTED_SCHEMA_VERSIONS: Final = frozenset({1})
+SUPPORTED_SCHEMA_VERSIONS: Final = frozenset({2})
 """Versions `decode` accepts."""
 
 # Re-exported so callers need not import the generated module.
@@ -352,8 +357,31 @@ def validate(msg: Message, *, run_id: str | None = None) -> None:
 # --- wire ---------------------------------------------------------------------------------------
 
 
+# The wire's integrity check: protobuf has none, and a corrupted payload that still parses
+# carries wrong numbers (a flipped bit in a pose flew a follower 1e10 m off in the in-process
+# fault simulation). Every payload on the wire ends with its CRC-32 as protobuf field 100
+# (fixed32), which any protobuf parser skips as an unknown field. Files do not carry it: MCAP
+# checks its chunks itself.
+CRC_TAG: Final = b"\xa5\x06"  # (100 << 3) | 5 as a varint: field 100, wire type fixed32
+_CRC_LEN: Final = len(CRC_TAG) + 4
+
+
+def seal(body: bytes) -> bytes:
+    """``body`` (serialised protobuf) with its CRC-32 trailer appended."""
+    return body + CRC_TAG + struct.pack("<I", zlib.crc32(body))
+
+
+def _unseal(name: str, data: bytes) -> bytes:
+    if len(data) < _CRC_LEN or data[-_CRC_LEN:-4] != CRC_TAG:
+        raise DecodeError(name, "checksum", "no CRC-32 trailer (field 100) at the end")
+    body = data[:-_CRC_LEN]
+    if zlib.crc32(body) != struct.unpack("<I", data[-4:])[0]:
+        raise DecodeError(name, "checksum", "CRC-32 mismatch: the payload was corrupted")
+    return body
+
+
 def encode(msg: Message, *, check: bool = True) -> bytes:
-    """Serialise a top-level message to protobuf bytes.
+    """Serialise a top-level message to its wire payload: protobuf bytes + CRC-32 trailer.
 
     With `check` (default) the message is validated first and `EncodeError` is raised for a
     message receivers would drop (e.g. a NaN, a missing header): failing at the sender points at
@@ -361,13 +389,13 @@ def encode(msg: Message, *, check: bool = True) -> bytes:
     """
     if check:
         validate(msg)
-    return msg.SerializeToString()
+    return seal(msg.SerializeToString())
 
 
 def decode(
     cls: type[M], payload: bytes | bytearray | memoryview, *, run_id: str | None = None
 ) -> M:
-    """Parse and validate `payload` as a `cls` message.
+    """Check the CRC-32 trailer of `payload`, parse and validate it as a `cls` message.
 
     `run_id`: if given, the header's run id must equal it.
     Raises `DecodeError` (and nothing else) for any malformed payload; `TypeError` if `cls` is not
@@ -377,7 +405,7 @@ def decode(
         raise TypeError(f"{cls.__name__} is not a top-level swarm message")
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise TypeError(f"payload must be bytes-like, not {type(payload).__name__}")
-    data = bytes(payload)
+    data = _unseal(cls.__name__, bytes(payload))
     msg = cls()
     try:
         msg.ParseFromString(data)

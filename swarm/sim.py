@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -53,6 +54,7 @@ class SimResult:
     wall_time_s: float = 0.0
     trace: np.ndarray | None = None
     summary: RunSummary | None = field(default=None)
+    faults: Any = None  # swarm.simnet.FaultReport of a run with fault rules
 
     def save_npz(self, path: Path) -> Path:
         """Write every array to one ``.npz`` (numpy) file."""
@@ -113,6 +115,49 @@ def summarize(res: SimResult) -> RunSummary:
 TickHook = Callable[[int, list[ControlStep], World], None]
 
 
+class TickLog:
+    """Collects the per-tick arrays of a :class:`SimResult` for K ticks and N UAVs."""
+
+    def __init__(self, k_total: int, n: int, initial_pose: np.ndarray) -> None:
+        shape = (k_total, n)
+        widths = (("ref", 5), ("err", 3), ("cmd", 2), ("applied", 2), ("d", 2), ("d_hat", 2),
+                  ("u", 2), ("u_c", 2))  # fmt: skip
+        self.out = {k: np.zeros((*shape, w)) for k, w in widths}
+        self.status = np.zeros(shape, dtype=np.int32)
+        self.iters = np.zeros(shape, dtype=np.int64)
+        self.resid, self.solve_t, self.step_t = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+        self.pose = np.zeros((k_total + 1, n, 3))
+        self.pose[0] = initial_pose
+        self.trace: np.ndarray | None = None
+        self.t_wall = time.perf_counter()
+
+    def step(self, k: int, i: int, st: ControlStep) -> None:
+        """UAV i's controller step of tick k."""
+        out = self.out
+        out["ref"][k, i], out["err"][k, i] = st.ref, st.e
+        out["u"][k, i], out["u_c"][k, i], out["d_hat"][k, i] = st.u, st.u_c, -st.d_hat
+        self.status[k, i], self.iters[k, i] = st.qp.status.value, st.qp.iterations
+        self.resid[k, i], self.solve_t[k, i] = st.qp.residual, st.qp.solve_time_s
+        self.step_t[k, i] = st.step_time_s
+
+    def plant(self, k: int, cmds: np.ndarray, world: World) -> None:
+        """The commands (N, 2) flown over tick k and the world after it."""
+        self.out["cmd"][k] = cmds
+        self.out["applied"][k], self.out["d"][k] = world.last_applied, world.last_d
+        self.pose[k + 1] = world.states
+
+    def result(self, sc: cfg.Scenario, solver: str, ids: list[int]) -> SimResult:
+        o = self.out
+        res = SimResult(
+            sc, solver, ids, np.arange(len(self.status)) * sc.scenario.dt_s, self.pose,
+            o["ref"], o["err"], o["cmd"], o["applied"], o["d"], o["d_hat"], o["u"], o["u_c"],
+            self.status, self.iters, self.resid, self.solve_t, self.step_t,
+            wall_time_s=time.perf_counter() - self.t_wall, trace=self.trace,
+        )  # fmt: skip
+        res.summary = summarize(res)
+        return res
+
+
 def run(
     sc: cfg.Scenario,
     solver: str | None = None,
@@ -121,8 +166,17 @@ def run(
     qp_log: list | None = None,
     on_tick: TickHook | None = None,
 ) -> SimResult:
-    """Run a scenario in process. ``qp_log`` collects every QP (closed-loop order)."""
+    """Run a scenario in process. ``qp_log`` collects every QP (closed-loop order).
+
+    With fault rules (the scenario's ``[faults]`` table) the messages go through
+    :func:`swarm.simnet.run` instead, which injects them as on the wire."""
     solver = solver or sc.solver.kind
+    from swarm.faults import rules_of_scenario
+
+    if rules_of_scenario(sc)[0]:
+        from swarm.simnet import run as run_faulted
+
+        return run_faulted(sc, solver, progress=progress)
     n, k_total, dt = sc.fleet.count, sc.ticks, sc.scenario.dt_s
     ids = list(range(1, n + 1))
     world = World(sc, np.random.default_rng(sc.scenario.seed))
@@ -131,28 +185,7 @@ def run(
     ctrls = [Controller(sc, solver) for _ in ids]
     buffers = [PredecessorBuffer(sc.formation.time_gap_ticks, dt) for _ in ids]
     leader_ref = trajectory_of(sc)
-
-    shape = (k_total, n)
-    out = {
-        k: np.zeros((*shape, w))
-        for k, w in (
-            ("ref", 5),
-            ("err", 3),
-            ("cmd", 2),
-            ("applied", 2),
-            ("d", 2),
-            ("d_hat", 2),
-            ("u", 2),
-            ("u_c", 2),
-        )
-    }
-    status = np.zeros(shape, dtype=np.int32)
-    iters = np.zeros(shape, dtype=np.int64)
-    resid, solve_t, step_t = np.zeros(shape), np.zeros(shape), np.zeros(shape)
-    pose = np.zeros((k_total + 1, n, 3))
-    pose[0] = world.states
-    trace = None
-    t_wall = time.perf_counter()
+    log = TickLog(k_total, n, world.states)
     cmds = np.zeros((n, 2))
     for k in range(k_total):
         t = k * dt
@@ -164,51 +197,19 @@ def run(
                 p = ctrls[i].problem
                 qp_log.append((p.P.copy(), p.q.copy(), p.G, p.h.copy(), p.lb, p.ub))
             if k == sc.solver.trace_tick and i == 0:
-                trace = network_trace(ctrls[i])
+                log.trace = network_trace(ctrls[i])
             if i + 1 < n:
                 buffers[i + 1].push(k, np.r_[world.states[i], st.v_mps, st.omega_radps])
             cmds[i] = (st.v_mps, st.omega_radps)
             steps.append(st)
-            out["ref"][k, i], out["err"][k, i] = st.ref, st.e
-            out["u"][k, i], out["u_c"][k, i], out["d_hat"][k, i] = st.u, st.u_c, -st.d_hat
-            status[k, i], iters[k, i] = st.qp.status.value, st.qp.iterations
-            resid[k, i], solve_t[k, i], step_t[k, i] = (
-                st.qp.residual,
-                st.qp.solve_time_s,
-                st.step_time_s,
-            )
-        out["cmd"][k] = cmds
+            log.step(k, i, st)
         world.step(k, cmds)
-        out["applied"][k], out["d"][k] = world.last_applied, world.last_d
-        pose[k + 1] = world.states
+        log.plant(k, cmds, world)
         if on_tick is not None:
             on_tick(k, steps, world)
         if progress is not None:
             progress(k + 1, k_total)
-    res = SimResult(
-        sc,
-        solver,
-        ids,
-        np.arange(k_total) * dt,
-        pose,
-        out["ref"],
-        out["err"],
-        out["cmd"],
-        out["applied"],
-        out["d"],
-        out["d_hat"],
-        out["u"],
-        out["u_c"],
-        status,
-        iters,
-        resid,
-        solve_t,
-        step_t,
-        wall_time_s=time.perf_counter() - t_wall,
-        trace=trace,
-    )
-    res.summary = summarize(res)
-    return res
+    return log.result(sc, solver, ids)
 
 
 def network_trace(ctrl: Controller) -> np.ndarray | None:

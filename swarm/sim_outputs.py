@@ -35,6 +35,7 @@ from mcap.records import Chunk
 from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
+from swarm.faults import parse_rule
 from swarm.metrics import RunSummary, UavMetrics, min_separation, uav_metrics
 from swarm.recording import METADATA_NAME, McapRecorder, read_messages, read_metadata
 
@@ -136,6 +137,13 @@ def sim_messages(res, run_id: str) -> Iterator[tuple[str, msg.Message]]:
         _topic(run_id, keys.plant_state_key(run_id)),
         _plant_state(res, run_id, n_ticks, stamp(n_ticks)),
     )
+    faults = getattr(res, "faults", None)
+    if faults is not None:  # each injector's final counters, as the processes publish them
+        for inj in faults.injectors:
+            fc = msg.new(msg.FaultCounters, run_id, n_ticks, stamp(n_ticks), inj["uav_id"])
+            for rule, counts in zip(inj["rules"], inj["counters"], strict=True):
+                fc.rules.add(rule=rule, key_expr=parse_rule(rule).key_expr(run_id), **counts)
+            yield _topic(run_id, keys.faults_key(run_id)), fc
     if res.summary is not None:
         yield _topic(run_id, keys.summary_key(run_id)), _summary_msg(res, run_id, n_ticks)
 
@@ -165,7 +173,8 @@ def _summary_msg(res, run_id: str, n_ticks: int) -> msg.RunSummary:
     m = msg.new(
         msg.RunSummary, run_id, n_ticks, round(n_ticks * dt * 1e9),
         scenario=s.scenario, solver=s.solver, ticks=s.ticks, wall_time_s=s.wall_time_s,
-        min_separation_m=_finite(s.min_separation_m), command_misses=0, departures=0,
+        min_separation_m=_finite(s.min_separation_m), departures=0,
+        command_misses=res.faults.command_misses if getattr(res, "faults", None) else 0,
     )  # fmt: skip
     for u in s.uavs:
         m.uavs.add(

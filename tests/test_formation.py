@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 
-from swarm.formation import BridgingBuffer, PredecessorBuffer, applied_speeds
+from swarm.formation import BridgingBuffer, PredecessorBuffer, applied_speeds, hermite_pose
 from swarm.model import unicycle_exact
 
 V, W, DT = 15.0, 0.05, 0.5
@@ -68,3 +68,53 @@ def test_mid_run_link_runs_the_first_state_back_to_tick_k_minus_d():
     r = buf.reference(20)  # wants tick 17
     assert r.source_tick == 20 and r.predicted_ticks == 3
     assert np.allclose(r.ref, _states([17])[17], atol=1e-9)
+
+
+def test_hermite_bridge_is_exact_at_the_ends_and_on_a_straight_line():
+    a = np.array([0.0, 0.0, 0.3, 10.0, 0.0])
+    b = np.r_[unicycle_exact(a[:3], 10.0, 0.0, 1.5), 10.0, 0.0]
+    assert np.allclose(hermite_pose(a, b, 1.5, 0.0), a[:3], atol=1e-12)
+    assert np.allclose(hermite_pose(a, b, 1.5, 1.0), b[:3], atol=1e-12)
+    mid = unicycle_exact(a[:3], 10.0, 0.0, 0.5)
+    assert np.allclose(hermite_pose(a, b, 1.5, 1 / 3), mid, atol=1e-12)
+
+
+def test_hermite_bridge_follows_an_s_turn_that_one_arc_cannot():
+    """Left then right turn: both end headings equal, so the single arc through the ends is a
+    straight chord; the Hermite curve bends with the path (hand-built S, 1.5 s gap)."""
+    p0 = np.zeros(3)
+    p1 = unicycle_exact(p0, 15.0, 0.4, 0.75)
+    p2 = unicycle_exact(p1, 15.0, -0.4, 0.75)
+    a, b = np.r_[p0, 15.0, 0.4], np.r_[p2, 15.0, -0.4]
+    err_hermite = np.hypot(*(hermite_pose(a, b, 1.5, 0.5)[:2] - p1[:2]))
+    v, w = applied_speeds(a, b, 1.5)
+    err_arc = np.hypot(*(unicycle_exact(p0, v, w, 0.75)[:2] - p1[:2]))
+    assert err_hermite < 0.25 * err_arc and err_hermite < 0.1
+
+
+def test_lost_state_takes_the_speeds_flown_when_they_are_known():
+    """The next broadcast says the plant flew other speeds over the lost tick (its command was
+    lost): the bridged reference carries those, not an interpolation."""
+    buf = BridgingBuffer(3, DT)
+    for k, s in _states([0, 1, 2, 3, 5, 6]).items():
+        buf.push(k, s)
+    buf.correct_speeds(4, 13.0, 0.2)  # tick 4 itself is missing
+    assert np.allclose(buf.reference(7).ref[3:], [13.0, 0.2])
+
+
+def test_dead_reckoning_uses_the_disturbance_seen_on_an_earlier_tick():
+    """Broadcasts say (V, W) but the predecessor flew W + 0.1 (a disturbance): with the state
+    just before the last one lost, the latest received pair of consecutive states tells."""
+    states = {}
+    for k in range(8):
+        p = unicycle_exact(np.zeros(3), V, W + 0.1, k * DT)
+        states[k] = np.r_[p, V, W]
+    buf = BridgingBuffer(3, DT)
+    for k in (0, 1, 2, 3, 5):  # 4 lost, nothing after 5 yet
+        buf.push(k, states[k])
+    dv, dw = buf.disturbance_seen(5)
+    assert abs(dv) < 1e-9 and math.isclose(dw, 0.1, rel_tol=1e-9)
+    r = buf.reference(10)  # wants tick 7: two ticks past 5
+    assert r.predicted_ticks == 2
+    truth = unicycle_exact(np.zeros(3), V, W + 0.1, 7 * DT)
+    assert np.allclose(r.ref[:3], truth, atol=1e-9)

@@ -2,7 +2,9 @@
 
 Each decoder gets >= 10,000 inputs: random bytes, and valid payloads (of its own and of other
 message kinds) mutated by bit flips, byte overwrites, insertions, deletions, truncation and
-splicing. A decoded message must be of the requested class and pass validation again.
+splicing. Half the mutants are re-sealed with a valid CRC-32 (as a sender with a bug would send
+them) so that they reach the parser and the validators, not only the checksum. A decoded message
+must be of the requested class and pass validation again.
 """
 
 from __future__ import annotations
@@ -19,21 +21,24 @@ from swarm import messages as sm
 pytestmark = pytest.mark.faults
 
 # Valid payloads to mutate: examples of every kind, plus variants with other sizes.
-_SEEDS: list[bytes] = [sm.encode(sm.example(cls)) for cls in sm.MESSAGE_CLASSES]
+# Seeds are protobuf bodies (wire payloads without their CRC trailer).
+_SEEDS: list[bytes] = [sm.encode(sm.example(cls))[:-6] for cls in sm.MESSAGE_CLASSES]
 _SEEDS += [
     sm.encode(
         sm.new(sm.NetworkTrace, "fuzz", 1, 2, 5, n_iterations=4, n_states=3, values=[0.5] * 12)
-    ),
-    sm.encode(sm.new(sm.PlantState, "fuzz", 1, 2)),
-    sm.encode(sm.new(sm.Command, "fuzz", 2**64 - 1, -(2**63), 2**32 - 1, v_mps=-1e308)),
+    )[:-6],
+    sm.encode(sm.new(sm.PlantState, "fuzz", 1, 2))[:-6],
+    sm.encode(sm.new(sm.Command, "fuzz", 2**64 - 1, -(2**63), 2**32 - 1, v_mps=-1e308))[:-6],
 ]
 
 
 def _mutate(seed_index: int, rng_seed: int) -> bytes:
     """Mutate seed payload `seed_index` with a PRNG seeded by `rng_seed` (one hypothesis draw
-    per input keeps the per-example overhead low enough for 10,000 examples per decoder)."""
+    per input keeps the per-example overhead low enough for 10,000 examples per decoder), then
+    seal it with a valid CRC (odd seeds) or with the original payload's (even: corrupted)."""
     rng = random.Random(rng_seed)
-    data = bytearray(_SEEDS[seed_index])
+    original = _SEEDS[seed_index]
+    data = bytearray(original)
     for _ in range(rng.randint(1, 4)):
         op = rng.choice(("flip", "set", "insert", "delete", "truncate", "splice"))
         pos = rng.randrange(len(data)) if data else 0
@@ -50,7 +55,9 @@ def _mutate(seed_index: int, rng_seed: int) -> bytes:
         elif op == "splice":
             other = rng.choice(_SEEDS)
             data[pos:] = other[rng.randint(0, len(other)) :]
-    return bytes(data)
+    if rng_seed % 2:
+        return sm.seal(bytes(data))
+    return bytes(data) + sm.seal(original)[-6:]
 
 
 _mutated = st.builds(_mutate, st.integers(0, len(_SEEDS) - 1), st.integers(0, 2**32 - 1))
@@ -63,6 +70,7 @@ def _check_decodes_or_rejects(cls: type, payload: bytes) -> None:
     except sm.DecodeError as err:
         assert err.msg_name == cls.__name__
         assert err.kind in {
+            "checksum",
             "unparsable",
             "missing_header",
             "wrong_msg_type",
@@ -104,7 +112,7 @@ def test_mutations_reach_the_validators() -> None:
             data = bytearray(seed)
             data[i // 8] ^= 1 << (i % 8)
             try:
-                sm.decode(cls, bytes(data))
+                sm.decode(cls, sm.seal(bytes(data)))
                 accepted += 1
             except sm.DecodeError as err:
                 kinds.add(err.kind)

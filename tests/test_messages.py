@@ -56,7 +56,8 @@ def _set_path(msg: Message, path: tuple, value: float) -> None:
 
 
 def _raw(msg: Message) -> bytes:
-    return msg.SerializeToString()
+    """The wire payload of a message that `encode` would refuse (sealed with its CRC)."""
+    return sm.seal(msg.SerializeToString())
 
 
 # --- round trips --------------------------------------------------------------------------------
@@ -73,7 +74,7 @@ def test_round_trip_every_message(cls: type[Message]) -> None:
     back = sm.decode(cls, payload)
     assert type(back) is cls
     assert back == msg
-    assert back.header.schema_version == sm.SCHEMA_VERSION == 1
+    assert back.header.schema_version == sm.SCHEMA_VERSION == 2
     assert back.header.msg_type == sm.msg_type_of(cls)
     # bytearray / memoryview payloads (e.g. from zenoh buffers) decode the same
     assert sm.decode(cls, bytearray(payload)) == msg
@@ -97,7 +98,7 @@ def test_new_and_make_header() -> None:
     assert reply.header.stamp_ns == 123 and reply.header.uav_id == 0
     assert reply.uav_id == 4  # the message's own field, not the header's
     h = sm.make_header(sm.Telemetry, run_id="r", tick=1, stamp_ns=2, uav_id=3)
-    assert h.msg_type == swarm_pb2.MSG_TYPE_TELEMETRY and h.schema_version == 1
+    assert h.msg_type == swarm_pb2.MSG_TYPE_TELEMETRY and h.schema_version == 2
     with pytest.raises(TypeError):
         sm.make_header(sm.Header, run_id="r", tick=1, stamp_ns=2)
 
@@ -136,7 +137,29 @@ def _rejects(cls: type[Message], payload: bytes, kind: str, **kw: object) -> sm.
     ids=["bad-tag", "truncated-submessage", "truncated-varint", "huge-length", "bad-wire-type"],
 )
 def test_unparsable_bytes(cls: type[Message], payload: bytes) -> None:
-    _rejects(cls, payload, "unparsable")
+    _rejects(cls, sm.seal(payload), "unparsable")
+    _rejects(cls, payload, "checksum")  # unsealed: no CRC trailer
+
+
+@pytest.mark.parametrize("cls", ALL, ids=ids)
+def test_every_single_bit_flip_is_caught_by_the_crc(cls: type[Message]) -> None:
+    """CRC-32 detects every single-bit error (a closed-form property of the code): a corrupted
+    payload never reaches the parser, even one that would still parse."""
+    payload = sm.encode(sm.example(cls))
+    assert payload[-6:-4] == sm.CRC_TAG
+    for i in range(len(payload) * 8):
+        data = bytearray(payload)
+        data[i // 8] ^= 1 << (i % 8)
+        _rejects(cls, bytes(data), "checksum")
+
+
+def test_crc_trailer_is_an_unknown_field_to_protobuf() -> None:
+    """Standard protobuf parsers read a wire payload as the message (the trailer is skipped)."""
+    payload = sm.encode(sm.example(sm.Command))
+    parsed = sm.Command.FromString(payload)
+    parsed.DiscardUnknownFields()
+    assert parsed == sm.example(sm.Command)
+    assert payload[:-6] == sm.example(sm.Command).SerializeToString()
 
 
 @pytest.mark.parametrize("cls", ALL, ids=ids)
@@ -144,7 +167,7 @@ def test_missing_header(cls: type[Message]) -> None:
     msg = sm.example(cls)
     msg.ClearField("header")
     _rejects(cls, _raw(msg), "missing_header")
-    _rejects(cls, b"", "missing_header")
+    _rejects(cls, sm.seal(b""), "missing_header")
     with pytest.raises(sm.EncodeError):
         sm.encode(msg)
 
@@ -164,7 +187,7 @@ def test_wrong_msg_type(cls: type[Message]) -> None:
 
 
 @pytest.mark.parametrize("cls", ALL, ids=ids)
-@pytest.mark.parametrize("version", [0, 2, 2**32 - 1])
+@pytest.mark.parametrize("version", [0, 1, 3, 2**32 - 1])
 def test_unknown_schema_version(cls: type[Message], version: int) -> None:
     msg = sm.example(cls)
     msg.header.schema_version = version
@@ -239,9 +262,9 @@ def test_run_id_check() -> None:
 
 def test_unknown_fields_are_tolerated() -> None:
     """A newer sender within schema version 1 may add fields: receivers ignore them."""
-    payload = sm.encode(sm.example(sm.Command)) + b"\xa0\x06\x01"  # field 100, varint 1
-    back = sm.decode(sm.Command, payload)
-    assert back.SerializeToString() == payload  # kept, so a relay forwards them unchanged
+    body = sm.example(sm.Command).SerializeToString() + b"\xa8\x06\x01"  # field 101, varint 1
+    back = sm.decode(sm.Command, sm.seal(body))
+    assert back.SerializeToString() == body  # kept, so a relay forwards them unchanged
     back.DiscardUnknownFields()
     assert back == sm.example(sm.Command)
 
@@ -410,8 +433,8 @@ def test_gencode_runs_on_the_oldest_allowed_protobuf() -> None:
 
 def test_schema_version_constant_matches_proto_comment() -> None:
     proto = (ROOT / "swarm/proto/swarm.proto").read_text()
-    assert re.search(r"uint32 schema_version = 1;\s*// current: 1", proto)
-    assert sm.SCHEMA_VERSION == 1
+    assert re.search(r"uint32 schema_version = 1;\s*// current: 2", proto)
+    assert sm.SCHEMA_VERSION == 2
 
 
 def test_peek_header_and_class_of() -> None:

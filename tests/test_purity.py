@@ -29,6 +29,10 @@ CORE = [
     "solvers",
     "messages",
     "keys",
+    "pilot",
+    "command_hold",
+    "simnet",
+    "faults",
 ]
 FORBIDDEN = ("zenoh", "rerun", "mcap", "mcap_protobuf")
 

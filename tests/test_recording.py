@@ -136,7 +136,7 @@ def test_metadata_and_schemas(tmp_path: Path) -> None:
     assert {k: got[k] for k in meta} == meta
     for key in ("git_commit", "protobuf", "mcap", "swarm", "python", "schema_version"):
         assert got[key], key
-    assert got["schema_version"] == "1"
+    assert got["schema_version"] == "2"
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None

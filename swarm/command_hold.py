@@ -1,0 +1,65 @@
+"""What the plant flies when a UAV's command is missing (issue 6), without I/O.
+
+Shared by the plant process and the in-process simulation with faults (`swarm.simnet`).
+
+A missing command is replaced by the next command the UAV planned (sent with its last command:
+networked MPC), then by a zero-order hold of the last one; after ``timeout_s`` of silence by a
+safe command (no turn, slowing at ``SAFE_DECEL_MPS2`` to the loiter speed) so that a silent UAV
+flies predictably. Holding the last command instead of the plan excites the heading loop's
+alternating mode (measured: 20 % command loss diverges with a hold, not with the plan).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+
+log = logging.getLogger("swarm.command_hold")
+
+SAFE_DECEL_MPS2 = 1.0
+
+
+class CommandHold:
+    """Last command, plan and silence streak of every UAV, keyed by UAV id."""
+
+    def __init__(self, dt_s: float, timeout_s: float, loiter_mps: float) -> None:
+        self.dt_s, self.timeout_s, self.loiter_mps = float(dt_s), float(timeout_s), loiter_mps
+        self.last: dict[int, tuple[float, float]] = {}
+        self.plans: dict[int, list[tuple[float, float]]] = {}
+        self.streak: dict[int, int] = {}
+        self.planned_commands = 0  # samples flown from a plan
+        self.safe_commands = 0  # UAVs switched to the safe command (once per silence)
+
+    def received(
+        self, uav_id: int, v_mps: float, omega_radps: float, plan: Sequence[tuple[float, float]]
+    ) -> None:
+        """A command of this tick arrived, with its plan [(v, omega)] for the next ticks."""
+        self.last[uav_id] = (float(v_mps), float(omega_radps))
+        self.plans[uav_id] = list(plan)
+        self.streak[uav_id] = 0
+
+    def missed(self, uav_id: int) -> None:
+        """No command this tick: the plan's next sample, a hold, or the safe command."""
+        n = self.streak[uav_id] = self.streak.get(uav_id, 0) + 1
+        plan = self.plans.get(uav_id, [])
+        if n <= len(plan):
+            self.last[uav_id] = plan[n - 1]
+            self.planned_commands += 1
+        if n * self.dt_s > self.timeout_s:
+            if (n - 1) * self.dt_s <= self.timeout_s:
+                log.warning("UAV %d: no command for %d ticks: safe command", uav_id, n)
+                self.safe_commands += 1
+            v_last = self.command(uav_id)[0]
+            v = max(self.loiter_mps, v_last - self.dt_s * SAFE_DECEL_MPS2)
+            self.last[uav_id] = (v, 0.0)
+
+    def command(self, uav_id: int) -> tuple[float, float]:
+        """(v [m/s], omega [rad/s]) to fly this tick; before the UAV's first command the safe
+        command (straight on at the loiter speed), not a standstill its reference flies away
+        from."""
+        return self.last.get(uav_id, (self.loiter_mps, 0.0))
+
+    def forget(self, uav_id: int) -> None:
+        """The UAV left the run."""
+        for table in (self.last, self.plans, self.streak):
+            table.pop(uav_id, None)

@@ -1,0 +1,151 @@
+"""One UAV's onboard logic, without I/O: reference, staleness, safe mode, controller (issue 6).
+
+The agent process (`agents/agent.py`) and the in-process simulation with faults
+(`swarm.simnet`) both fly this, so a fault injected in `swarm sim` meets the same logic as one
+injected on the wire.
+
+Per measurement of tick k: the reference is the mission trajectory (no predecessor) or the
+predecessor's broadcast of tick k - D from a :class:`BridgingBuffer` (dead-reckoned when it is
+missing); a predecessor silent for longer than ``safe_after_s`` puts the UAV in safe mode (hold
+heading, slow to the loiter speed at ``SAFE_DECEL_MPS2``) until its messages return.
+
+Lost measurements (the UAV's own, from the plant): the plant flew the plan sent with the last
+command meanwhile (networked MPC, :class:`swarm.command_hold.CommandHold`). At the next
+measurement the controller closes the last sample it computed, holds its disturbance estimate
+over the gap (nothing was measured to update it) and takes u(k-1) from what the plant says it
+applied (:meth:`swarm.controller.Controller.step`, ``gap_ticks``).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from swarm.config import Scenario
+from swarm.controller import Controller, ControlStep
+from swarm.faults import safe_mode_settings
+from swarm.formation import BridgingBuffer
+from swarm.trajectories import trajectory_of
+
+log = logging.getLogger("swarm.pilot")
+
+SAFE_DECEL_MPS2 = 1.0  # safe mode slows at this rate: a follower keeps its distance
+
+
+class Mode(IntEnum):
+    """Flight mode (values as the wire's ``Mode`` enum)."""
+
+    NORMAL = 1  # fresh predecessor data, MPC tracking
+    DEAD_RECKONING = 2  # the predecessor's state of k - D extrapolated
+    SAFE = 3  # predecessor silent too long (or never heard): safe command
+
+
+@dataclass(frozen=True)
+class PilotOutput:
+    """The command of one tick: v_mps, omega_radps; ``step`` is None in safe mode."""
+
+    v_mps: float
+    omega_radps: float
+    mode: Mode
+    stale_ticks: int
+    step: ControlStep | None
+
+    @property
+    def plan(self) -> np.ndarray:
+        """(Nc - 1, 2) planned (v, omega) for the next ticks; empty in safe mode."""
+        return self.step.plan if self.step is not None else np.zeros((0, 2))
+
+
+class Pilot:
+    """Reference source + controller + safe mode of one UAV."""
+
+    def __init__(self, sc: Scenario, solver: str | None = None, predecessor_id: int = 0) -> None:
+        self.sc = sc
+        self.dt_s = sc.scenario.dt_s
+        self.ctrl = Controller(sc, solver)
+        self.trajectory = trajectory_of(sc)
+        self.buffer = BridgingBuffer(sc.formation.time_gap_ticks, self.dt_s)
+        self.safe_after_s, self.loiter_mps = safe_mode_settings(sc)
+        self.safe = False
+        self.last_v_mps = sc.vehicle.v_min_mps
+        self.last_tick = -1
+        self.pred_id = 0
+        self.subscribed_from_tick = 0
+        self.relink(predecessor_id, 0)
+
+    def relink(self, pred_id: int, tick: int) -> None:
+        """Follow ``pred_id`` (0: the mission trajectory) from ``tick`` on."""
+        self.buffer.clear()
+        if tick > 0:
+            self.ctrl.new_reference_source()
+        self.pred_id, self.subscribed_from_tick = int(pred_id), int(tick)
+
+    def on_state(
+        self, tick: int, state: np.ndarray, applied_before: tuple[float, float] | None = None
+    ) -> None:
+        """The predecessor's broadcast of ``tick``: state (5,) [m, m, rad, m/s, rad/s];
+        ``applied_before`` the (v, omega) the plant really flew over tick - 1 when it was not
+        the command broadcast then (that command was lost)."""
+        self.buffer.push(tick, state)
+        if applied_before is not None:
+            self.buffer.correct_speeds(tick - 1, *applied_before)
+
+    def reference(self, k: int) -> tuple[np.ndarray | None, int]:
+        """(ref (5,) or None if nothing was ever heard, dead-reckoned ticks) for tick k."""
+        if self.pred_id == 0:
+            return self.trajectory.at(k * self.dt_s), 0
+        br = self.buffer.reference(k)
+        return (None, 0) if br is None else (br.ref, br.predicted_ticks)
+
+    def preview(self, k: int) -> np.ndarray | None:
+        """(M, 2) reference speeds [m/s, rad/s] of ticks k+1 .. k+M already received (the
+        time gap D puts the predecessor's broadcasts of k+1-D .. k ahead of the follower)."""
+        if self.pred_id == 0:
+            return None
+        rows = []
+        for j in range(1, self.sc.mpc.horizon_control):
+            t = self.buffer.wanted_tick(k + j)
+            if not self.buffer.has(t):
+                break
+            rows.append(self.buffer.state(t)[3:5])
+        return np.array(rows) if rows else None
+
+    def step(
+        self, k: int, pose: np.ndarray, applied: tuple[float, float] | None = None
+    ) -> PilotOutput | None:
+        """The command for tick k from the measured pose (3,) [m, m, rad]; ``applied`` the
+        (v, omega) the plant flew over tick k - 1 if it was not our command. None for a
+        measurement that is not newer than the last one (duplicate or late)."""
+        if k <= self.last_tick:
+            return None
+        gap = k - self.last_tick - 1 if self.last_tick >= 0 else 0
+        self.last_tick = k
+        ref, stale = self.reference(k)
+        if ref is not None and stale * self.dt_s > self.safe_after_s:
+            if not self.safe:
+                log.warning("predecessor %d silent %d ticks: safe mode", self.pred_id, stale)
+            self.safe = True
+            # Safe mode: hold heading, slow gently to the loiter speed (followers keep apart).
+            dv = SAFE_DECEL_MPS2 * self.dt_s
+            v = min(max(self.loiter_mps, self.last_v_mps - dv), self.last_v_mps + dv)
+            self.last_v_mps = v
+            return PilotOutput(v, 0.0, Mode.SAFE, stale, None)
+        if ref is None:  # nothing heard yet: hold heading at the minimum speed
+            v = self.sc.vehicle.v_min_mps
+            self.last_v_mps = v
+            return PilotOutput(v, 0.0, Mode.SAFE, 0, None)
+        if self.safe:
+            log.info("predecessor %d back: leaving safe mode", self.pred_id)
+            self.safe = False
+        gap_refs = None
+        if gap > 0 and self.pred_id != 0:
+            refs = [self.reference(t)[0] for t in range(k - gap, k)]
+            if all(r is not None for r in refs):
+                gap_refs = np.array([r[3:5] for r in refs])
+        st = self.ctrl.step(pose, ref, applied, gap, self.preview(k), gap_refs)
+        self.last_v_mps = st.v_mps
+        mode = Mode.NORMAL if stale == 0 else Mode.DEAD_RECKONING
+        return PilotOutput(st.v_mps, st.omega_radps, mode, stale, st)
