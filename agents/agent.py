@@ -248,7 +248,9 @@ def warm_up(solver: str | None) -> None:
 
 def serve(args: argparse.Namespace) -> int:
     run_id = keys.validate_run_id(args.run_id)
-    name = args.name or f"{args.role}-{socket.gethostname()}-{os.getpid()}"
+    # A nonce: a restarted container has the same host name and, in its pid namespace, often
+    # the same pid; the plant's idempotent join (by name and pid) must see a new process.
+    name = args.name or f"{args.role}-{socket.gethostname()}-{os.getpid()}-{os.urandom(3).hex()}"
     parse_rules(list(args.faults or []))  # a bad --fault fails now, not after the join
     warm_up(args.solver)
     with Bus(

@@ -5,7 +5,10 @@
 For each fleet size N: a router, the plant and N agents on loopback, lockstep, the paper
 scenario (N UAVs). The plant measures each tick from publishing the measurements to the
 last command in. RSS (and USS, the memory unique to the process) of every agent is sampled
-near the end of the run. Then `swarm up paper` against `swarm sim paper`, wall time each.
+every 0.5 s while the plant runs (the agents exit on the summary, before the plant does).
+CPU time per tick of the plant, the router and the agents is read from /proc between ticks
+20 and K-10 (K ticks): on a shared 2-core machine it is steadier than the wall-clock tick times.
+Then `swarm up paper` against `swarm sim paper`, wall time each.
 """
 
 from __future__ import annotations
@@ -13,8 +16,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -34,7 +39,16 @@ def memory_mb(pid: int) -> tuple[float, float]:
     return kb["Rss"] / 1024, (kb["Private_Clean"] + kb["Private_Dirty"]) / 1024
 
 
-def run_size(n: int, duration_s: float) -> dict:
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process (all its threads) from /proc."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_size(n: int, duration_s: float, mode: str = "peer") -> dict:
     ep = f"tcp/127.0.0.1:{free_port()}"
     rid = f"bench{n}"
     procs = [subprocess.Popen(swarm("router", "--listen", ep), stdout=subprocess.DEVNULL)]
@@ -53,6 +67,9 @@ def run_size(n: int, duration_s: float) -> dict:
             rid,
             "--join-timeout",
             "600",
+            "--mode",
+            mode,
+            "--progress",
         ),
         stdout=subprocess.PIPE,
         text=True,
@@ -70,6 +87,8 @@ def run_size(n: int, duration_s: float) -> dict:
                 rid,
                 "--join-timeout",
                 "600",
+                "--mode",
+                mode,
             ),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
@@ -77,13 +96,49 @@ def run_size(n: int, duration_s: float) -> dict:
         )
         for i in range(n)
     ]
+    # Memory of each agent, sampled while the plant runs: the agents exit as soon as the
+    # summary arrives, usually before the plant's own exit.
+    last_mem: dict[int, tuple[float, float]] = {}
+    ticking = threading.Event()
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.wait(0.5):
+            if not ticking.is_set():
+                continue
+            for a in agents:
+                if a.poll() is None:
+                    m = memory_mb(a.pid)
+                    if m[0] == m[0]:  # not NaN (the process may just have exited)
+                        last_mem[a.pid] = m
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    ticks = round(duration_s / 0.5)  # the paper scenario's dt_s
+    marks = []  # (tick, {process: cpu s}): the first mark at tick >= 20, the last <= K - 10
     summary = None
     for line in plant.stdout:
-        if line.startswith("SUMMARY "):
+        if line.startswith("PROGRESS "):
+            ticking.set()
+            k = int(line.split()[1])
+            if 20 <= k <= ticks - 10:
+                cpu = {"plant": cpu_s(plant.pid), "router": cpu_s(procs[0].pid)}
+                cpu.update({a.pid: cpu_s(a.pid) for a in agents})
+                marks[1:] = [(k, cpu)] if marks else []
+                if not marks:
+                    marks.append((k, cpu))
+        elif line.startswith("SUMMARY "):
             summary = json.loads(line[len("SUMMARY ") :])
+    done.set()
+    sampler.join()
     plant.wait()
-    # The agents wait for the summary before exiting: sample their memory now.
-    mem = [memory_mb(a.pid) for a in agents if a.poll() is None]
+    mem = list(last_mem.values())
+    cpu_ms: dict[str, float | None] = dict.fromkeys(("plant", "router", "agent_median"))
+    if len(marks) == 2 and marks[1][0] > marks[0][0]:
+        (k0, c0), (k1, c1) = marks
+        per_tick = {p: (c1[p] - c0[p]) * 1e3 / (k1 - k0) for p in c0}
+        cpu_ms["plant"], cpu_ms["router"] = per_tick.pop("plant"), per_tick.pop("router")
+        cpu_ms["agent_median"] = statistics.median(per_tick.values()) if per_tick else None
     for a in agents:
         try:
             a.wait(timeout=20)
@@ -101,6 +156,10 @@ def run_size(n: int, duration_s: float) -> dict:
         "command_misses": summary["command_misses"],
         "rss_mb_max": max(rss) if rss else None,
         "uss_mb_max": max(uss) if uss else None,
+        "rss_mb_median": statistics.median(rss) if rss else None,
+        "uss_mb_median": statistics.median(uss) if uss else None,
+        "cpu_ms_per_tick": cpu_ms,
+        "mode": mode,
     }
 
 
@@ -117,31 +176,34 @@ def main() -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 3, 10, 30, 50])
     ap.add_argument("--duration-s", type=float, default=60.0, help="sim seconds per size")
     ap.add_argument("--json", type=Path)
+    ap.add_argument(
+        "--mode", choices=("peer", "client"), default="peer", help="Zenoh mode of plant and agents"
+    )
+    ap.add_argument("--no-up", action="store_true", help="skip the swarm up / swarm sim timing")
     a = ap.parse_args()
-    rows = [run_size(n, a.duration_s) for n in a.sizes]
-    up = timed(swarm("up", "paper", "--no-record"))
-    sim = timed(swarm("sim", "paper", "--no-record", "--quiet"))
+    rows = [run_size(n, a.duration_s, a.mode) for n in a.sizes]
+    nan = float("nan")
     print(
         f"{'N':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "
-        f"{'RSS/agent [MB]':>15} {'USS/agent [MB]':>15}"
+        f"{'RSS/agent [MB]':>15} {'USS/agent [MB]':>15} {'CPU/tick [ms] plant router agent':>34}"
     )
     for r in rows:
+        c = {k: nan if v is None else v for k, v in r["cpu_ms_per_tick"].items()}
         print(
             f"{r['n']:>4} {r['tick_p50_ms']:>14.2f} {r['tick_p99_ms']:>14.2f} "
             f"{r['command_misses']:>7} "
-            f"{r['rss_mb_max'] or float('nan'):>15.1f} {r['uss_mb_max'] or float('nan'):>15.1f}"
+            f"{r['rss_mb_max'] or nan:>15.1f} {r['uss_mb_max'] or nan:>15.1f} "
+            f"{c['plant']:>16.2f} {c['router']:>6.2f} {c['agent_median']:>5.2f}"
         )
-    print(
-        f"paper scenario: swarm up {up:.2f} s wall (incl. process start), swarm sim {sim:.2f} s, "
-        f"ratio {up / sim:.2f}"
-    )
-    out = {
-        "sizes": rows,
-        "up_wall_s": up,
-        "sim_wall_s": sim,
-        "up_over_sim": up / sim,
-        "cpus": os.cpu_count(),
-    }
+    out = {"sizes": rows, "mode": a.mode, "cpus": os.cpu_count()}
+    if not a.no_up:
+        up = timed(swarm("up", "paper", "--no-record"))
+        sim = timed(swarm("sim", "paper", "--no-record", "--quiet"))
+        print(
+            f"paper scenario: swarm up {up:.2f} s wall (incl. process start), "
+            f"swarm sim {sim:.2f} s, ratio {up / sim:.2f}"
+        )
+        out.update(up_wall_s=up, sim_wall_s=sim, up_over_sim=up / sim)
     if a.json:
         a.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0
