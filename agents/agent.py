@@ -70,7 +70,7 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
 
 class Agent:
     def __init__(
-        self, bus: Bus, run_id: str, reply, solver: str | None, inbox: queue.Queue
+        self, bus: Bus, run_id: str, reply, solver: str | None, inbox: queue.SimpleQueue
     ) -> None:
         self.bus, self.run_id = bus, run_id
         self.uav_id = reply.uav_id
@@ -152,14 +152,16 @@ class Agent:
             msg.Command, self.run_id, k, stamp, u, v_mps=out.v_mps, omega_radps=out.omega_radps,
             plan_v_mps=plan[:, 0].tolist(), plan_omega_radps=plan[:, 1].tolist(),
         )  # fmt: skip
-        self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd))
+        # The hot path is not validated at the sender (27 % of a tick's Python, measured):
+        # receivers validate everything, and the plant rejects a bad command.
+        self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd, check=False))
         state = msg.new(
             msg.AgentState, self.run_id, k, stamp, u, x_m=pose[0], y_m=pose[1],
             theta_rad=pose[2], v_mps=out.v_mps, omega_radps=out.omega_radps,
             predecessor_id=self.pred_id, mode=int(out.mode), prev_command_held=m.command_held,
             applied_v_mps=m.applied_v_mps, applied_omega_radps=m.applied_omega_radps,
         )  # fmt: skip
-        self.bus.put(keys.state_key(self.run_id, u), msg.encode(state))
+        self.bus.put(keys.state_key(self.run_id, u), msg.encode(state, check=False))
         if out.step is not None:
             self._telemetry(k, stamp, out.step, int(out.mode), out.stale_ticks)
             if k == self.sc.solver.trace_tick:
@@ -201,7 +203,7 @@ class Agent:
         t.u.extend(step.u.tolist())
         t.u_c.extend(step.u_c.tolist())
         t.d_hat.extend((-step.d_hat).tolist())  # as a physical (v, omega) disturbance
-        self.bus.put(keys.telemetry_key(self.run_id, self.uav_id), msg.encode(t))
+        self.bus.put(keys.telemetry_key(self.run_id, self.uav_id), msg.encode(t, check=False))
 
     def handle(self, item) -> None:
         tag, _key, payload = item
@@ -246,44 +248,72 @@ def warm_up(solver: str | None) -> None:
     network_trace(ctrl)  # the paper network's kernels too (Fig 9 trace)
 
 
+def _wire(bus: Bus, run_id: str, agent: Agent, role: str) -> None:
+    """Publishers, the measurement subscription and the liveliness token of one UAV."""
+    u = agent.uav_id
+    bus.declare(
+        keys.state_key(run_id, u), keys.command_key(run_id, u), keys.telemetry_key(run_id, u)
+    )
+    bus.subscribe_queue(keys.measurement_key(run_id, u), agent.inbox, "measurement")
+    bus.token(keys.alive_uav_key(run_id, u))
+    print(
+        f"swarm agent: UAV {u} ({role}) joined run {run_id}, predecessor {agent.pred_id}",
+        flush=True,
+    )
+
+
 def serve(args: argparse.Namespace) -> int:
+    """Join and fly ``args.uavs`` UAVs (default 1) on one Zenoh session: the first with
+    ``args.role``, the others as followers (each joins at the tail in turn). One UAV per process
+    is the architecture; several per process share the interpreter, the compiled kernels and
+    the session (a many-UAV simulation on one machine: see README "Scaling")."""
     run_id = keys.validate_run_id(args.run_id)
     # A nonce: a restarted container has the same host name and, in its pid namespace, often
     # the same pid; the plant's idempotent join (by name and pid) must see a new process.
-    name = args.name or f"{args.role}-{socket.gethostname()}-{os.getpid()}-{os.urandom(3).hex()}"
+    base = args.name or f"{args.role}-{socket.gethostname()}-{os.getpid()}-{os.urandom(3).hex()}"
+    n = int(getattr(args, "uavs", 1) or 1)
     parse_rules(list(args.faults or []))  # a bad --fault fails now, not after the join
     warm_up(args.solver)
     with Bus(
         mode=args.mode, connect=args.connect, listen=args.listen,
         config_file=args.zenoh_config, connect_timeout_s=args.join_timeout, linger_s=0.5,
     ) as bus:  # fmt: skip
-        inbox: queue.Queue = queue.Queue()
-        # Run-wide topics first, so no topology published right after the join is missed.
-        bus.subscribe_queue(keys.topology_key(run_id), inbox, "topology")
-        bus.subscribe_queue(keys.summary_key(run_id), inbox, "summary")
-        reply = join(bus, run_id, args.role, args.id, name, args.join_timeout)
-        agent = Agent(bus, run_id, reply, args.solver, inbox)
-        # The fault injector once the scenario is known (its [faults] rules and seed, the sim
-        # time of partitions), with per-UAV random streams.
-        bus.faults = injector_from_args(args, agent.sc, "agent")
-        if bus.faults is not None:
-            bus.faults.bind(uav_id=agent.uav_id)
-        stop = agent.done
+        agents: list[Agent] = []
+        for i in range(n):
+            role = args.role if i == 0 else "follower"
+            inbox: queue.SimpleQueue = queue.SimpleQueue()  # cheaper than Queue per message
+            # Run-wide topics first, so no topology published right after the join is missed.
+            bus.subscribe_queue(keys.topology_key(run_id), inbox, "topology")
+            bus.subscribe_queue(keys.summary_key(run_id), inbox, "summary")
+            want = args.id + i if args.id else 0
+            name = base if n == 1 else f"{base}-{i}"
+            reply = join(bus, run_id, role, want, name, args.join_timeout)
+            agents.append(Agent(bus, run_id, reply, args.solver, inbox))
+            if i == 0:
+                # The fault injector once the scenario is known (its [faults] rules and seed,
+                # the sim time of partitions), random streams per process (its first UAV).
+                bus.faults = injector_from_args(args, agents[0].sc, "agent")
+                if bus.faults is not None:
+                    bus.faults.bind(uav_id=agents[0].uav_id)
+            _wire(bus, run_id, agents[-1], role)
         for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, lambda *_: stop.set())
-        u = agent.uav_id
-        bus.declare(
-            keys.state_key(run_id, u), keys.command_key(run_id, u), keys.telemetry_key(run_id, u)
+            signal.signal(sig, lambda *_: [a.done.set() for a in agents])
+        bus.watch_liveliness(
+            keys.alive_wildcard(run_id),
+            lambda k, alive: [a.on_plant_alive(k, alive) for a in agents],
         )
-        bus.subscribe_queue(keys.measurement_key(run_id, u), agent.inbox, "measurement")
-        bus.watch_liveliness(keys.alive_wildcard(run_id), agent.on_plant_alive)
-        bus.token(keys.alive_uav_key(run_id, u))
-        print(
-            f"swarm agent: UAV {u} ({args.role}) joined run {run_id}, "
-            f"predecessor {reply.predecessor_id}",
-            flush=True,
-        )
-        return agent.run()
+        if n == 1:
+            return agents[0].run()
+        codes: list[int] = []
+        threads = [
+            threading.Thread(target=lambda a=a: codes.append(a.run()), name=f"uav-{a.uav_id}")
+            for a in agents
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        return max(codes, default=0)
 
 
 def main(args: argparse.Namespace) -> int:

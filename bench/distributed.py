@@ -5,7 +5,7 @@
 For each fleet size N: a router, the plant and N agents on loopback, lockstep, the paper
 scenario (N UAVs). The plant measures each tick from publishing the measurements to the
 last command in. RSS (and USS, the memory unique to the process) of every agent is sampled
-every 0.5 s while the plant runs (the agents exit on the summary, before the plant does).
+every 0.5 s while the plant ticks (the agents exit on the summary, before the plant does).
 CPU time per tick of the plant, the router and the agents is read from /proc between ticks
 20 and K-10 (K ticks): on a shared 2-core machine it is steadier than the wall-clock tick times.
 Then `swarm up paper` against `swarm sim paper`, wall time each.
@@ -19,7 +19,6 @@ import os
 import statistics
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -48,7 +47,7 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_size(n: int, duration_s: float, mode: str = "peer") -> dict:
+def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) -> dict:
     ep = f"tcp/127.0.0.1:{free_port()}"
     rid = f"bench{n}"
     procs = [subprocess.Popen(swarm("router", "--listen", ep), stdout=subprocess.DEVNULL)]
@@ -75,12 +74,15 @@ def run_size(n: int, duration_s: float, mode: str = "peer") -> dict:
         text=True,
         cwd=ROOT,
     )
+    counts = [min(per_agent, n - i) for i in range(0, n, per_agent)]  # UAVs per process
     agents = [
         subprocess.Popen(
             swarm(
                 "agent",
                 "--role",
                 "leader" if i == 0 else "follower",
+                "--uavs",
+                str(c),
                 "--connect",
                 ep,
                 "--run-id",
@@ -94,33 +96,29 @@ def run_size(n: int, duration_s: float, mode: str = "peer") -> dict:
             stderr=subprocess.DEVNULL,
             cwd=ROOT,
         )
-        for i in range(n)
+        for i, c in enumerate(counts)
     ]
-    # Memory of each agent, sampled while the plant runs: the agents exit as soon as the
-    # summary arrives, usually before the plant's own exit.
+    # Memory of each agent, sampled while the plant ticks (the last sample at the last tick):
+    # the agents exit as soon as the summary arrives, usually before the plant's own exit,
+    # and run the Fig 9 trace before that.
     last_mem: dict[int, tuple[float, float]] = {}
-    ticking = threading.Event()
-    done = threading.Event()
+    t_sample = 0.0
 
     def sample() -> None:
-        while not done.wait(0.5):
-            if not ticking.is_set():
-                continue
-            for a in agents:
-                if a.poll() is None:
-                    m = memory_mb(a.pid)
-                    if m[0] == m[0]:  # not NaN (the process may just have exited)
-                        last_mem[a.pid] = m
+        for a in agents:
+            m = memory_mb(a.pid)
+            if m[0] == m[0]:  # not NaN (the process may just have exited)
+                last_mem[a.pid] = m
 
-    sampler = threading.Thread(target=sample, daemon=True)
-    sampler.start()
     ticks = round(duration_s / 0.5)  # the paper scenario's dt_s
     marks = []  # (tick, {process: cpu s}): the first mark at tick >= 20, the last <= K - 10
     summary = None
     for line in plant.stdout:
         if line.startswith("PROGRESS "):
-            ticking.set()
             k = int(line.split()[1])
+            if k >= ticks or time.monotonic() - t_sample >= 0.5:
+                sample()
+                t_sample = time.monotonic()
             if 20 <= k <= ticks - 10:
                 cpu = {"plant": cpu_s(plant.pid), "router": cpu_s(procs[0].pid)}
                 cpu.update({a.pid: cpu_s(a.pid) for a in agents})
@@ -129,8 +127,6 @@ def run_size(n: int, duration_s: float, mode: str = "peer") -> dict:
                     marks.append((k, cpu))
         elif line.startswith("SUMMARY "):
             summary = json.loads(line[len("SUMMARY ") :])
-    done.set()
-    sampler.join()
     plant.wait()
     mem = list(last_mem.values())
     cpu_ms: dict[str, float | None] = dict.fromkeys(("plant", "router", "agent_median"))
@@ -160,6 +156,9 @@ def run_size(n: int, duration_s: float, mode: str = "peer") -> dict:
         "uss_mb_median": statistics.median(uss) if uss else None,
         "cpu_ms_per_tick": cpu_ms,
         "mode": mode,
+        "uavs_per_agent": per_agent,
+        "agent_processes": len(counts),
+        "rss_mb_per_uav": sum(rss) / n if rss and len(rss) == len(counts) else None,
     }
 
 
@@ -180,12 +179,20 @@ def main() -> int:
         "--mode", choices=("peer", "client"), default="peer", help="Zenoh mode of plant and agents"
     )
     ap.add_argument("--no-up", action="store_true", help="skip the swarm up / swarm sim timing")
+    ap.add_argument(
+        "--uavs-per-agent",
+        type=int,
+        default=1,
+        metavar="M",
+        help="UAVs per agent process (default 1: one process per UAV, the architecture)",
+    )
     a = ap.parse_args()
-    rows = [run_size(n, a.duration_s, a.mode) for n in a.sizes]
+    rows = [run_size(n, a.duration_s, a.mode, a.uavs_per_agent) for n in a.sizes]
     nan = float("nan")
     print(
         f"{'N':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "
         f"{'RSS/agent [MB]':>15} {'USS/agent [MB]':>15} {'CPU/tick [ms] plant router agent':>34}"
+        f" {'RSS/UAV [MB]':>13}"
     )
     for r in rows:
         c = {k: nan if v is None else v for k, v in r["cpu_ms_per_tick"].items()}
@@ -194,8 +201,14 @@ def main() -> int:
             f"{r['command_misses']:>7} "
             f"{r['rss_mb_max'] or nan:>15.1f} {r['uss_mb_max'] or nan:>15.1f} "
             f"{c['plant']:>16.2f} {c['router']:>6.2f} {c['agent_median']:>5.2f}"
+            f" {r['rss_mb_per_uav'] or nan:>13.1f}"
         )
-    out = {"sizes": rows, "mode": a.mode, "cpus": os.cpu_count()}
+    out = {
+        "sizes": rows,
+        "mode": a.mode,
+        "uavs_per_agent": a.uavs_per_agent,
+        "cpus": os.cpu_count(),
+    }
     if not a.no_up:
         up = timed(swarm("up", "paper", "--no-record"))
         sim = timed(swarm("sim", "paper", "--no-record", "--quiet"))

@@ -75,7 +75,7 @@ class Plant:
         self.world = World(sc, np.random.default_rng(sc.scenario.seed))
         self.chain = Chain()
         self.lock = threading.Lock()
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()  # cheaper than Queue per message
         self.drops = msg.DropCounter()
         self.scenario_text = cfg.dumps(sc)
         self.tick = 0
@@ -83,6 +83,7 @@ class Plant:
         self.gone_since: dict[int, float] = {}
         self.pending_add: list[tuple[int, np.ndarray]] = []
         self.logs: dict[int, UavLog] = {}
+        self._telemetry: list[bytes] = []  # raw payloads, decoded for the summary
         self.command_misses = 0
         self.commands_rejected = 0
         self.departures: list[int] = []
@@ -302,7 +303,9 @@ class Plant:
                     theta_rad=p[2],
                     sim_time_s=k * self.dt,
                 )
-                self.bus.put(keys.measurement_key(self.run_id, u), msg.encode(m))
+                # Not validated again at the sender (27 % of a tick's Python, measured): every
+                # receiver validates, and these fields come from the integrator.
+                self.bus.put(keys.measurement_key(self.run_id, u), msg.encode(m, check=False))
             got = self._collect_commands(k, set(ids), t_start)
             self.tick_times.append(time.perf_counter() - t_tick)
             cmds = np.zeros((len(ids), 2))
@@ -389,9 +392,16 @@ class Plant:
             plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))  # equal (decode)
             got[u] = (c.v_mps, c.omega_radps, plan)
         elif tag == "telemetry":
+            # Kept raw, decoded for the summary: decoding here delays the tick (measured 21 us
+            # per UAV and tick in the command-collecting loop).
+            self._telemetry.append(payload)
+
+    def _decode_telemetry(self) -> None:
+        raw, self._telemetry = self._telemetry, []
+        for payload in raw:
             t = msg.try_decode(msg.Telemetry, payload, self.drops, run_id=self.run_id, log=log)
             if t is None:
-                return
+                continue
             lg = self.logs.setdefault(t.header.uav_id, UavLog())
             lg.ticks.append(t.header.tick)
             lg.err_xy.append((t.error.xe_m, t.error.ye_m))
@@ -415,10 +425,11 @@ class Plant:
                 d_omega=self.world.last_d[i, 1],
                 command_missed=u in missed,
             )
-        self.bus.put(keys.plant_state_key(self.run_id), msg.encode(m))
+        self.bus.put(keys.plant_state_key(self.run_id), msg.encode(m, check=False))
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> RunSummary:
+        self._decode_telemetry()
         sc = self.sc
         u_min, u_max = np.asarray(sc.mpc.u_min), np.asarray(sc.mpc.u_max)
         uavs = []

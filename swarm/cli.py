@@ -156,6 +156,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="number of followers (default: the scenario's fleet.count - 1)",
     )
+    p.add_argument(
+        "--uavs-per-agent",
+        type=_count(1, 1000),
+        default=1,
+        metavar="M",
+        help="UAVs per agent process (default 1, the architecture; more: fewer processes for a "
+        "many-UAV simulation on one machine, see README 'Scaling')",
+    )
     _add_timebase(p)
     p.add_argument(
         "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
@@ -218,6 +226,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--role", choices=("leader", "follower"), default=_env("SWARM_ROLE", "follower"))
     p.add_argument("--id", type=_count(0, 100000), default=0, help="requested UAV id (0: any)")
     p.add_argument("--name", default="", help="agent name for logs")
+    p.add_argument(
+        "--uavs",
+        type=_count(1, 1000),
+        default=1,
+        help="UAVs this process flies (default 1; more: consecutive places in the chain on one "
+        "session, for many-UAV simulations on one machine)",
+    )
     p.add_argument(
         "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
     )
@@ -322,8 +337,20 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
+# One Zenoh worker thread, every stage handed over to it, for the plant and the agents (set
+# before zenoh is imported; an environment value wins). Each received message otherwise wakes a
+# chain of runtime threads: measured (bench/distributed.py) 30 % less CPU per message, and with
+# 50 agent processes on 2 cores that CPU is the tick time.
+SINGLE_THREAD_RUNTIME = (
+    "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
+    "net: (handover: app), acc: (handover: app))"
+)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.command in ("plant", "agent"):
+        os.environ.setdefault("ZENOH_RUNTIME", SINGLE_THREAD_RUNTIME)
     handler = COMMANDS[args.command]
     if isinstance(handler, str):
         import importlib

@@ -106,6 +106,11 @@ class Launcher:
         self.progress = Progress(self.sc.ticks)
         self.failed: Child | None = None
         self.chaos = parse_chaos(args.chaos)
+        self.uavs_per_agent = int(getattr(args, "uavs_per_agent", 1) or 1)
+        if self.uavs_per_agent > 1 and any(c.kind in ("kill", "stop") for c in self.chaos):
+            raise cfg.ConfigError(
+                "--chaos kill/stop act on one UAV's process: they need --uavs-per-agent 1"
+            )
         self.sim_time_s = 0.0
         self.uav_of: dict[int, Child] = {}  # UAV id -> the agent flying it
         self.later: list[tuple[float, object]] = []  # (wall time, action) to do later
@@ -161,10 +166,13 @@ class Launcher:
             plant += ["--realtime", "--speed", str(a.speed)]
         self.plant = self.spawn("plant", swarm_cmd(*plant), self._on_plant_line)
         self.agent_args = [*common, *faults]
-        for i in range(self.sc.fleet.count):
-            self.spawn_agent("leader" if i == 0 else "follower")
+        m, left = self.uavs_per_agent, self.sc.fleet.count
+        while left > 0:
+            n = min(m, left)
+            self.spawn_agent("leader" if left == self.sc.fleet.count else "follower", uavs=n)
+            left -= n
 
-    def spawn_agent(self, role: str, uav_id: int = 0) -> Child:
+    def spawn_agent(self, role: str, uav_id: int = 0, uavs: int = 1) -> Child:
         def on_line(child: Child, line: str) -> None:
             m = re.match(r"swarm agent: UAV (\d+) ", line)
             if m:
@@ -172,6 +180,8 @@ class Launcher:
 
         n = sum(c.name.startswith("agent") for c in self.children) + 1
         extra = ["--id", str(uav_id)] if uav_id else []
+        if uavs > 1:
+            extra += ["--uavs", str(uavs)]
         return self.spawn(
             f"agent-{n}", swarm_cmd("agent", "--role", role, *extra, *self.agent_args), on_line
         )

@@ -184,7 +184,9 @@ class Bus:
             self._entities.append(sub)
         return sub
 
-    def subscribe_queue(self, key_expr: str, q: queue.Queue, tag: Any = None) -> Any:
+    def subscribe_queue(
+        self, key_expr: str, q: queue.Queue | queue.SimpleQueue, tag: Any = None
+    ) -> Any:
         """Enqueue ``(tag, key, payload)`` for each sample on ``key_expr``."""
         return self.subscribe(key_expr, lambda k, p: q.put((tag, k, p)))
 
@@ -239,7 +241,7 @@ class Bus:
         return sub
 
 
-def drain(q: queue.Queue, timeout_s: float) -> list:
+def drain(q: queue.Queue | queue.SimpleQueue, timeout_s: float) -> list:
     """All items of ``q``: wait up to ``timeout_s`` for the first, then take what is there."""
     items = []
     try:

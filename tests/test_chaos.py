@@ -30,6 +30,15 @@ def test_grammar():
 
 
 @pytest.mark.zenoh
+def test_process_chaos_needs_one_uav_per_process():
+    """Killing a process that flies several UAVs would take all of them down: refused, one
+    line, before anything starts."""
+    proc = start("up", "paper", "--uavs-per-agent", "2", "--chaos", "kill:2@10", "--no-record")
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2
+    assert "--uavs-per-agent 1" in err and "Traceback" not in err
+
+
 def test_follower_killed_restarted_and_router_restarted_in_real_time(tmp_path):
     """UAV 3 SIGKILLed at t = 40 s and restarted 3 s later (it asks for its old id and rejoins
     at the tail); the router killed and restarted at t = 100 s. Real time at 10x."""

@@ -65,6 +65,28 @@ def test_lockstep_reproduces_in_process_sim(router, tmp_path):
     assert summary["min_separation_m"] == pytest.approx(ref.summary.min_separation_m, rel=1e-9)
 
 
+def test_several_uavs_per_agent_process_reproduce_sim(router, tmp_path):
+    """Six UAVs in two agent processes (`--uavs 3`): each still has its own controller and
+    chain place; the run is the in-process sim's, and the plant saw six joins."""
+    traj = tmp_path / "traj.npz"
+    plant = start(
+        "plant", "paper", "--set", "fleet.count=6", "--connect", router, "--run-id", "multi",
+        "--trajectory", str(traj),
+    )  # fmt: skip
+    agents = [
+        start("agent", "--role", role, "--uavs", "3", "--connect", router, "--run-id", "multi")
+        for role in ("leader", "follower")
+    ]
+    summary = _summary(plant, 120)
+    assert _wait_all(agents) == [0, 0]
+    assert sorted(summary["joins"]) == [1, 2, 3, 4, 5, 6]
+    ref = sim.run(config.load("paper", ["fleet.count=6"]))
+    got = np.load(traj)
+    # Join order decides the chain; the leader's process joins UAV 1 first.
+    assert got["uav_ids"].tolist() == [1, 2, 3, 4, 5, 6]
+    assert np.abs(got["pose"] - ref.pose[: ref.scenario.ticks]).max() <= 1e-9
+
+
 def test_up_with_ten_followers_converges(tmp_path):
     out = tmp_path / "up.json"
     proc = start(
