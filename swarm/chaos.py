@@ -4,6 +4,14 @@ kill:UAV@T[+restart:D]   SIGKILL the agent flying UAV at sim time T [s]; restart
                          seconds later, asking for its old id (it rejoins at the tail)
 stop:UAV@T1-T2           SIGSTOP the agent at sim time T1, SIGCONT at T2 (a hang)
 router@T                 kill the router at sim time T and start it again on its endpoint
+
+The same actions in a scenario: ``[faults] crash = ["kill:3@40+restart:3"]``, or tables::
+
+    [[faults.crash]]
+    kind = "kill"          # kill | stop | router
+    uav = 3
+    at_s = 40.0
+    restart_after_s = 3.0  # kill only; stop takes until_s
 """
 
 from __future__ import annotations
@@ -48,4 +56,54 @@ def parse_chaos(items: list[str]) -> list[ChaosAction]:
             raise ConfigError(f"--chaos {item!r}: expected {GRAMMAR}")
         if out[-1].kind != "router" and out[-1].uav_id < 1:
             raise ConfigError(f"--chaos {item!r}: UAV ids start at 1")
+    return out
+
+
+_TABLE_KEYS = {"kind", "uav", "at_s", "until_s", "restart_after_s"}
+
+
+def _from_table(i: int, t: dict) -> str:
+    """One ``[[faults.crash]]`` table as the --chaos text it stands for."""
+    where = f"faults.crash[{i}]"
+    unknown = set(t) - _TABLE_KEYS
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key(s) {sorted(unknown)} (allowed: {', '.join(sorted(_TABLE_KEYS))})"
+        )
+    kind = t.get("kind")
+    if kind not in ("kill", "stop", "router"):
+        raise ConfigError(f"{where}.kind: got {kind!r}; allowed kill, stop, router")
+    for key in ("uav", "at_s", "until_s", "restart_after_s"):
+        v = t.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float) or v < 0):
+            raise ConfigError(f"{where}.{key}: expected a non-negative number, got {v!r}")
+    if "at_s" not in t:
+        raise ConfigError(f"{where}.at_s: missing (the sim time of the action)")
+    if kind == "router":
+        return f"router@{t['at_s']}"
+    if "uav" not in t or int(t["uav"]) != t["uav"]:
+        raise ConfigError(f"{where}.uav: expected the UAV id (an integer >= 1)")
+    if kind == "stop":
+        if "until_s" not in t:
+            raise ConfigError(f"{where}.until_s: missing (the sim time of the SIGCONT)")
+        return f"stop:{t['uav']}@{t['at_s']}-{t['until_s']}"
+    restart = f"+restart:{t['restart_after_s']}" if "restart_after_s" in t else ""
+    return f"kill:{t['uav']}@{t['at_s']}{restart}"
+
+
+def chaos_of_scenario(sc) -> list[str]:
+    """The ``--chaos`` items of a scenario's ``[faults] crash`` list: each a string of the
+    --chaos grammar, or a ``[[faults.crash]]`` table (kind, uav, at_s, until_s,
+    restart_after_s)."""
+    items = dict(getattr(sc, "faults", None) or {}).get("crash", [])
+    if not isinstance(items, list):
+        raise ConfigError(f"faults.crash: expected a list of actions, got {items!r}")
+    out = []
+    for i, item in enumerate(items):
+        if isinstance(item, str):
+            out.append(item)
+        elif isinstance(item, dict):
+            out.append(_from_table(i, item))
+        else:
+            raise ConfigError(f"faults.crash[{i}]: expected a string ({GRAMMAR}) or a table")
     return out

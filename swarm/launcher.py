@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm import config as cfg
-from swarm.chaos import ChaosAction, parse_chaos
+from swarm.chaos import ChaosAction, chaos_of_scenario, parse_chaos
 from swarm.metrics import RunSummary, UavMetrics, format_table
 from swarm.progress import Progress
 
@@ -105,7 +105,7 @@ class Launcher:
         self.summary: dict | None = None
         self.progress = Progress(self.sc.ticks)
         self.failed: Child | None = None
-        self.chaos = parse_chaos(args.chaos)
+        self.chaos = parse_chaos(list(args.chaos) + chaos_of_scenario(self.sc))
         self.uavs_per_agent = int(getattr(args, "uavs_per_agent", 1) or 1)
         if self.uavs_per_agent > 1 and any(c.kind in ("kill", "stop") for c in self.chaos):
             raise cfg.ConfigError(

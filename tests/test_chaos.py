@@ -30,6 +30,37 @@ def test_grammar():
 
 
 @pytest.mark.zenoh
+def test_scenario_crash_list_strings_and_tables():
+    from swarm import config
+    from swarm.chaos import chaos_of_scenario
+
+    sc = config.load("paper", ['faults.crash=["kill:3@40+restart:3"]'])
+    assert parse_chaos(chaos_of_scenario(sc)) == [ChaosAction("kill", 40.0, 3, None, 3.0)]
+    text = config.dumps(config.load("paper"))
+    tables = """
+[[faults.crash]]
+kind = "stop"
+uav = 2
+at_s = 30.0
+until_s = 35.0
+
+[[faults.crash]]
+kind = "router"
+at_s = 100
+"""
+    got = parse_chaos(chaos_of_scenario(config.loads(text + tables)))
+    assert got == [ChaosAction("stop", 30.0, 2, until_s=35.0), ChaosAction("router", 100.0)]
+    for bad, needle in (
+        ('[[faults.crash]]\nkind = "nuke"\nat_s = 1\n', "faults.crash[0].kind"),
+        ('[[faults.crash]]\nkind = "kill"\nat_s = 1\n', "faults.crash[0].uav"),
+        ('[[faults.crash]]\nkind = "stop"\nuav = 2\nat_s = 1\n', "until_s"),
+        ('[[faults.crash]]\nkind = "kill"\nuav = 2\nat_s = -1\n', "at_s"),
+        ('[[faults.crash]]\nkind = "kill"\nuav = 2\nat = 1\n', "unknown key"),
+    ):
+        with pytest.raises(ConfigError, match=needle.replace("[", r"\[").replace("]", r"\]")):
+            chaos_of_scenario(config.loads(text + "\n" + bad))
+
+
 def test_process_chaos_needs_one_uav_per_process():
     """Killing a process that flies several UAVs would take all of them down: refused, one
     line, before anything starts."""
