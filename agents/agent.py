@@ -145,22 +145,15 @@ class Agent:
             out = self.pilot.step(k, pose, held)
         if out is None:
             return
-        u, stamp, plan = self.uav_id, m.header.stamp_ns, out.plan
+        u, stamp = self.uav_id, m.header.stamp_ns
         # The command first: the plant waits for it; the state is for the follower's next
         # ticks (D >= 1), the telemetry for the recorder.
-        cmd = msg.new(
-            msg.Command, self.run_id, k, stamp, u, v_mps=out.v_mps, omega_radps=out.omega_radps,
-            plan_v_mps=plan[:, 0].tolist(), plan_omega_radps=plan[:, 1].tolist(),
-        )  # fmt: skip
+        cmd, state = msg.command_and_state(
+            self.run_id, m, out.v_mps, out.omega_radps, out.plan, int(out.mode)
+        )
         # The hot path is not validated at the sender (27 % of a tick's Python, measured):
         # receivers validate everything, and the plant rejects a bad command.
         self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd, check=False))
-        state = msg.new(
-            msg.AgentState, self.run_id, k, stamp, u, x_m=pose[0], y_m=pose[1],
-            theta_rad=pose[2], v_mps=out.v_mps, omega_radps=out.omega_radps,
-            predecessor_id=self.pred_id, mode=int(out.mode), prev_command_held=m.command_held,
-            applied_v_mps=m.applied_v_mps, applied_omega_radps=m.applied_omega_radps,
-        )  # fmt: skip
         self.bus.put(keys.state_key(self.run_id, u), msg.encode(state, check=False))
         if out.step is not None:
             self._telemetry(k, stamp, out.step, int(out.mode), out.stale_ticks)

@@ -71,6 +71,7 @@ __all__ = [
     "UavSummary",
     "UavTruth",
     "class_of",
+    "command_and_state",
     "decode",
     "encode",
     "example",
@@ -245,6 +246,27 @@ def new(
     """
     header = make_header(cls, run_id=run_id, tick=tick, stamp_ns=stamp_ns, uav_id=uav_id)
     return cls(header=header, **fields)
+
+
+def command_and_state(
+    run_id: str, m: pb.Measurement, v_mps: float, omega_radps: float, plan: Any, mode: int
+) -> tuple[pb.Command, pb.AgentState]:
+    """An agent's Command (for the plant) and AgentState (for its follower) answering the
+    Measurement ``m``: the same tick, stamp and UAV; plan (M, 2) [m/s, rad/s] for the ticks
+    after; the state repeats whether the plant flew another command over the last tick."""
+    h = m.header
+    plan_v, plan_w = [float(r[0]) for r in plan], [float(r[1]) for r in plan]
+    cmd = new(
+        Command, run_id, h.tick, h.stamp_ns, h.uav_id, v_mps=v_mps, omega_radps=omega_radps,
+        plan_v_mps=plan_v, plan_omega_radps=plan_w,
+    )  # fmt: skip
+    state = new(
+        AgentState, run_id, h.tick, h.stamp_ns, h.uav_id, x_m=m.x_m, y_m=m.y_m,
+        theta_rad=m.theta_rad, v_mps=v_mps, omega_radps=omega_radps,
+        predecessor_id=m.predecessor_id, mode=mode, prev_command_held=m.command_held,
+        applied_v_mps=m.applied_v_mps, applied_omega_radps=m.applied_omega_radps,
+    )  # fmt: skip
+    return cmd, state
 
 
 # --- validation ---------------------------------------------------------------------------------

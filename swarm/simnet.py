@@ -155,16 +155,11 @@ def run(
                 out = pilots[u].step(m.header.tick, pose, applied)
                 if out is None:
                     continue
-                tk, plan = m.header.tick, out.plan
-                c = msg.new(msg.Command, RUN_ID, tk, 0, u, v_mps=out.v_mps,
-                            omega_radps=out.omega_radps, plan_v_mps=plan[:, 0].tolist(),
-                            plan_omega_radps=plan[:, 1].tolist())  # fmt: skip
+                tk = m.header.tick
+                c, s = msg.command_and_state(
+                    RUN_ID, m, out.v_mps, out.omega_radps, out.plan, int(out.mode)
+                )
                 agent_inj[u].on_publish(keys.command_key(RUN_ID, u), msg.encode(c), to_plant)
-                s = msg.new(msg.AgentState, RUN_ID, tk, 0, u, x_m=pose[0], y_m=pose[1],
-                            theta_rad=pose[2], v_mps=out.v_mps, omega_radps=out.omega_radps,
-                            predecessor_id=u - 1, mode=int(out.mode),
-                            prev_command_held=m.command_held, applied_v_mps=m.applied_v_mps,
-                            applied_omega_radps=m.applied_omega_radps)  # fmt: skip
                 if u < n:
                     agent_inj[u].on_publish(keys.state_key(RUN_ID, u), msg.encode(s),
                                             to_follower(u + 1))  # fmt: skip
