@@ -4,9 +4,10 @@ Shared by the plant process and the in-process simulation with faults (`swarm.si
 
 A missing command is replaced by the next command the UAV planned (sent with its last command:
 networked MPC), then by a zero-order hold of the last one; after ``timeout_s`` of silence by a
-safe command (no turn, slowing at ``SAFE_DECEL_MPS2`` to the loiter speed) so that a silent UAV
-flies predictably. Holding the last command instead of the plan excites the heading loop's
-alternating mode (measured: 20 % command loss diverges with a hold, not with the plan).
+safe command (the last turn rate held, slowing at ``SAFE_DECEL_MPS2`` to the loiter speed: an
+orbit) so that a silent UAV flies predictably. Holding the last command instead of the plan
+excites the heading loop's alternating mode (measured: 20 % command loss diverges with a hold,
+not with the plan).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class CommandHold:
         self.streak[uav_id] = 0
 
     def missed(self, uav_id: int) -> None:
-        """No command this tick: the plan's next sample, a hold, or the safe command."""
+        """No command this tick: the plan's next sample, a hold, or the safe command (an orbit)."""
         n = self.streak[uav_id] = self.streak.get(uav_id, 0) + 1
         plan = self.plans.get(uav_id, [])
         if n <= len(plan):
@@ -49,9 +50,11 @@ class CommandHold:
             if (n - 1) * self.dt_s <= self.timeout_s:
                 log.warning("UAV %d: no command for %d ticks: safe command", uav_id, n)
                 self.safe_commands += 1
-            v_last = self.command(uav_id)[0]
+            v_last, w_last = self.command(uav_id)
             v = max(self.loiter_mps, v_last - self.dt_s * SAFE_DECEL_MPS2)
-            self.last[uav_id] = (v, 0.0)
+            # Keep the last turn rate: an orbit, not a straight line out of the formation's
+            # path (a UAV cut off for 10 s on the paper's circle came back in 10 s, not 30 s).
+            self.last[uav_id] = (v, w_last)
 
     def command(self, uav_id: int) -> tuple[float, float]:
         """(v [m/s], omega [rad/s]) to fly this tick; before the UAV's first command the safe

@@ -32,7 +32,7 @@ def test_missing_commands_fly_the_plan_then_hold_its_last_sample():
     assert h.planned_commands == 2
 
 
-def test_after_the_timeout_the_safe_command_slows_to_the_loiter_speed():
+def test_after_the_timeout_the_safe_command_orbits_slowing_to_the_loiter_speed():
     h = CommandHold(DT, TIMEOUT, LOITER)
     h.received(3, 15.0, 0.4, [])
     for _ in range(4):  # 2 s: still the hold
@@ -43,7 +43,7 @@ def test_after_the_timeout_the_safe_command_slows_to_the_loiter_speed():
         h.missed(3)
         speeds.append(h.command(3))
     assert h.safe_commands == 1  # counted once per silence
-    assert all(w == 0.0 for _, w in speeds)  # no turn
+    assert all(w == 0.4 for _, w in speeds)  # the last turn rate held: an orbit
     assert speeds[0][0] == pytest.approx(15.0 - DT * 1.0)  # slows at 1 m/s^2
     assert speeds[-1][0] == LOITER
 

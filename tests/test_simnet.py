@@ -105,15 +105,16 @@ def test_partition_of_a_followers_state_recovers_within_20_s(scenario, fault_fre
     assert np.all(late <= 2.0 * _window_rms(fault_free, 90.0, 200.0))
 
 
-def test_full_partition_of_a_uav_keeps_the_chain_apart(scenario, fault_free):
+def test_full_partition_of_a_uav_recovers_within_20_s(scenario, fault_free):
     """All of UAV 2's traffic (measurements, commands, state) cut off for 10 s: the plant flies
-    its plan then its safe command, UAV 3 its safe mode; separation holds and every UAV is back
-    within 2x fault-free by 30 s after the end (measured: UAV 3 needs ~25 s, see README)."""
+    its plan, then its safe command (an orbit at the loiter speed), UAV 3 its safe mode; the
+    UAVs keep apart and every one is back within 2x fault-free 20 s after the end (with a
+    straight-line safe command at 5 m/s UAV 3 needed 30 s, measured)."""
     res = _run(scenario, "partition:uav=2:from_s=60,to_s=70")
     assert res.faults.safe_commands >= 1
     assert res.summary.min_separation_m > 10.0
-    late = _window_rms(res, 100.0, 200.0)
-    assert np.all(late <= 2.0 * _window_rms(fault_free, 100.0, 200.0))
+    late = _window_rms(res, 90.0, 200.0)
+    assert np.all(late <= 2.0 * _window_rms(fault_free, 90.0, 200.0))
 
 
 def test_20_percent_command_loss_stays_bounded(scenario, fault_free):
