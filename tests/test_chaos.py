@@ -36,7 +36,7 @@ def test_scenario_crash_list_strings_and_tables():
 
     sc = config.load("paper", ['faults.crash=["kill:3@40+restart:3"]'])
     assert parse_chaos(chaos_of_scenario(sc)) == [ChaosAction("kill", 40.0, 3, None, 3.0)]
-    text = config.dumps(config.load("paper"))
+    text = config.dumps(config.load("figure-eight"))  # a scenario without a [faults] table
     tables = """
 [[faults.crash]]
 kind = "stop"
