@@ -104,13 +104,10 @@ class Agent:
 
     def _on_state(self, key: str, payload: bytes) -> None:
         s = msg.try_decode(msg.AgentState, payload, self.drops, run_id=self.run_id, log=log)
-        if s is None or s.header.uav_id != self.pred_id:
+        if s is None:
             return
         with self.cond:
-            state = np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps])
-            # prev_command_held: the previous broadcast's speeds were not the ones flown.
-            flown = (s.applied_v_mps, s.applied_omega_radps) if s.prev_command_held else None
-            self.pilot.on_state(s.header.tick, state, flown)
+            self.pilot.on_agent_state(s)
             self.cond.notify_all()
 
     def on_plant_alive(self, key: str, alive: bool) -> None:
@@ -138,11 +135,9 @@ class Agent:
         k = m.header.tick
         if k <= self.pilot.last_tick:
             return  # duplicate or from the past
-        pose = np.array([m.x_m, m.y_m, m.theta_rad])
         self._wait_for_reference(k)
-        held = (m.applied_v_mps, m.applied_omega_radps) if m.command_held else None
         with self.cond:
-            out = self.pilot.step(k, pose, held)
+            out = self.pilot.on_measurement(m)
         if out is None:
             return
         u, stamp = self.uav_id, m.header.stamp_ns

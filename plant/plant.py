@@ -25,7 +25,7 @@ from plant.membership import Chain, JoinRefused
 from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
-from swarm.command_hold import CommandHold
+from swarm.command_hold import CommandHold, in_envelope
 from swarm.faults import injector_from_args, safe_mode_settings
 from swarm.metrics import RunSummary, min_separation, uav_metrics
 from swarm.proto import swarm_pb2 as pb
@@ -373,13 +373,9 @@ class Plant:
             u, tk = c.header.uav_id, c.header.tick
             if u not in self.world.uav_ids or tk != k:
                 return  # late (already held) or not flying: not an error
-            vs = self.sc.vehicle
-            # Commands outside the physical envelope (with a margin for the disturbance) are
-            # rejected, never integrated; NaN/inf never decode.
-            if not (
-                vs.v_min_mps - 1.0 <= c.v_mps <= vs.v_max_mps + 1.0
-                and abs(c.omega_radps) <= vs.omega_max_radps + 1.0
-            ):
+            # Commands outside the physical envelope are rejected, never integrated; NaN/inf
+            # never decode.
+            if not in_envelope(self.sc.vehicle, c.v_mps, c.omega_radps):
                 self.commands_rejected += 1
                 if self.drops.record("Command.out_of_range"):
                     log.warning(

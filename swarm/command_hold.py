@@ -15,9 +15,22 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 
+from swarm.faults import SAFE_DECEL_MPS2
+
 log = logging.getLogger("swarm.command_hold")
 
-SAFE_DECEL_MPS2 = 1.0
+
+ENVELOPE_MARGIN = 1.0  # [m/s, rad/s] beyond the vehicle's limits: room for the disturbance
+
+
+def in_envelope(vehicle, v_mps: float, omega_radps: float) -> bool:
+    """Whether a received command is physically plausible for ``vehicle`` (its limits plus
+    ENVELOPE_MARGIN); the plant rejects and counts the others, never integrates them."""
+    m = ENVELOPE_MARGIN
+    return (
+        vehicle.v_min_mps - m <= v_mps <= vehicle.v_max_mps + m
+        and abs(omega_radps) <= vehicle.omega_max_radps + m
+    )
 
 
 class CommandHold:

@@ -295,13 +295,13 @@ class FaultInjector:
         if not idx:
             out(key, payload)
             return
-        self._tick(payload)  # the counters' header tick: the latest tick seen
+        tick = self._tick(payload)  # also the counters' header tick: the latest tick seen
         with self._lock:
             sends: list[tuple[float, bytes]] = [(0.0, payload)]  # (delay s, payload)
             for i in idx:
                 if not sends:
                     break
-                sends = self._rule(self.rules[i], self.states[i], key, sends, out, payload)
+                sends = self._rule(self.rules[i], self.states[i], key, sends, out, tick)
         for delay, p in sends:
             if delay > 0:
                 self._schedule(delay, lambda p=p: out(key, p))
@@ -318,7 +318,7 @@ class FaultInjector:
         self._last_tick = max(self._last_tick, t)
         return t
 
-    def _rule(self, rule: Rule, st: _State, key: str, sends, out: Send, payload: bytes):
+    def _rule(self, rule: Rule, st: _State, key: str, sends, out: Send, tick: int | None):
         p, rng, c = rule.params, st.rng, st.counts
         kind = rule.kind
         if kind == "drop":
@@ -340,7 +340,6 @@ class FaultInjector:
             if rule.clock == "wall":
                 t = self._clock() - self._t0
             else:
-                tick = self._tick(payload)
                 if tick is None or self.dt_s is None:
                     return sends  # no sim time known: cannot place it in the window
                 t = tick * self.dt_s
@@ -510,6 +509,7 @@ def rules_of_scenario(sc: Any) -> tuple[list[Rule], int | None]:
 
 SAFE_AFTER_S = 3.0
 LOITER_MPS = 5.0
+SAFE_DECEL_MPS2 = 1.0  # a UAV in safe mode (agent) or on the safe command (plant) slows this fast
 
 
 def safe_mode_settings(sc: Any) -> tuple[float, float]:

@@ -137,10 +137,12 @@ class BridgingBuffer(PredecessorBuffer):
     """The predecessor buffer, bridging a lost state better than plain dead reckoning.
 
     The follower lags its predecessor by D ticks, so when the state of tick j = k - D is lost
-    the states of j + 1 .. k - 1 have usually arrived: the pose is interpolated on the
-    unicycle arc through the nearest received states before and after j, and the speeds
-    linearly. With nothing after j, it is dead-reckoned from the last state with its commanded
-    speeds corrected by the disturbance seen over the tick before (applied minus commanded).
+    the states of j + 1 .. k - 1 have usually arrived: the pose is interpolated on a Hermite
+    curve (:func:`hermite_pose`) between the nearest received states before and after j, and
+    the speeds are the ones flown if a later broadcast said so, else interpolated linearly.
+    With nothing after j, it is dead-reckoned from the last state with its commanded speeds
+    corrected by the disturbance seen on the latest pair of consecutive states
+    (:meth:`disturbance_seen`).
     Plain dead reckoning lets the disturbance observer mistake the prediction error for a
     disturbance and amplify it down the chain (measured under 30 % loss: see tests/test_faults).
     """

@@ -11,9 +11,10 @@ heading, slow to the loiter speed at ``SAFE_DECEL_MPS2``) until its messages ret
 
 Lost measurements (the UAV's own, from the plant): the plant flew the plan sent with the last
 command meanwhile (networked MPC, :class:`swarm.command_hold.CommandHold`). At the next
-measurement the controller closes the last sample it computed, holds its disturbance estimate
-over the gap (nothing was measured to update it) and takes u(k-1) from what the plant says it
-applied (:meth:`swarm.controller.Controller.step`, ``gap_ticks``).
+measurement the controller closes the last sample it computed, runs its observer over the gap
+on the errors the model predicts from the inputs flown (with the gap's reference speeds), and
+takes u(k-1) from what the plant says it flew (:meth:`swarm.controller.Controller.step`,
+``gap_ticks``, ``gap_refs``).
 """
 
 from __future__ import annotations
@@ -26,13 +27,11 @@ import numpy as np
 
 from swarm.config import Scenario
 from swarm.controller import Controller, ControlStep
-from swarm.faults import safe_mode_settings
+from swarm.faults import SAFE_DECEL_MPS2, safe_mode_settings
 from swarm.formation import BridgingBuffer
 from swarm.trajectories import trajectory_of
 
 log = logging.getLogger("swarm.pilot")
-
-SAFE_DECEL_MPS2 = 1.0  # safe mode slows at this rate: a follower keeps its distance
 
 
 class Mode(IntEnum):
@@ -92,6 +91,22 @@ class Pilot:
         self.buffer.push(tick, state)
         if applied_before is not None:
             self.buffer.correct_speeds(tick - 1, *applied_before)
+
+    def on_agent_state(self, s) -> None:
+        """A decoded AgentState: the predecessor's broadcast (others are ignored)."""
+        if s.header.uav_id != self.pred_id:
+            return
+        state = np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps])
+        # prev_command_held: the previous broadcast's speeds were not the ones flown.
+        flown = (s.applied_v_mps, s.applied_omega_radps) if s.prev_command_held else None
+        self.on_state(s.header.tick, state, flown)
+
+    def on_measurement(self, m) -> PilotOutput | None:
+        """:meth:`step` on a decoded Measurement (its pose, and what the plant flew over the
+        last tick if it was not our command)."""
+        pose = np.array([m.x_m, m.y_m, m.theta_rad])
+        applied = (m.applied_v_mps, m.applied_omega_radps) if m.command_held else None
+        return self.step(m.header.tick, pose, applied)
 
     def reference(self, k: int) -> tuple[np.ndarray | None, int]:
         """(ref (5,) or None if nothing was ever heard, dead-reckoned ticks) for tick k."""

@@ -28,7 +28,7 @@ import numpy as np
 from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
-from swarm.command_hold import CommandHold
+from swarm.command_hold import CommandHold, in_envelope
 from swarm.errors import tracking_error
 from swarm.faults import COUNTERS, FaultInjector, Rule, rules_of_scenario, safe_mode_settings
 from swarm.pilot import Pilot
@@ -46,6 +46,7 @@ class FaultReport:
     injectors: list[dict] = field(default_factory=list)  # role, uav_id, rules, counters
     malformed_dropped: int = 0  # payloads the receivers could not decode
     command_misses: int = 0
+    commands_rejected: int = 0  # outside the vehicle's envelope
     planned_commands: int = 0
     safe_commands: int = 0
 
@@ -53,6 +54,7 @@ class FaultReport:
         return {
             "injected": self.totals(),
             "command_misses": self.command_misses,
+            "commands_rejected": self.commands_rejected,
             "planned_commands": self.planned_commands,
             "safe_commands": self.safe_commands,
             "malformed_dropped": self.malformed_dropped,
@@ -123,7 +125,7 @@ def run(
     inbox: dict[int, list[bytes]] = {u: [] for u in ids}  # measurements per UAV
     commands: list[bytes] = []  # at the plant
     held: set[int] = set()
-    misses = 0
+    misses = rejected = 0
 
     def to_agent(u: int) -> Callable[[str, bytes], None]:
         return lambda key, p: agent_inj[u].on_receive(key, p, lambda _k, q: inbox[u].append(q))
@@ -134,10 +136,8 @@ def run(
     def to_follower(u: int) -> Callable[[str, bytes], None]:
         def deliver(_key: str, q: bytes) -> None:
             s = msg.try_decode(msg.AgentState, q, drops, run_id=RUN_ID)
-            if s is not None and s.header.uav_id == pilots[u].pred_id:
-                state = np.array([s.x_m, s.y_m, s.theta_rad, s.v_mps, s.omega_radps])
-                flown = (s.applied_v_mps, s.applied_omega_radps) if s.prev_command_held else None
-                pilots[u].on_state(s.header.tick, state, flown)
+            if s is not None:
+                pilots[u].on_agent_state(s)
 
         return lambda key, p: agent_inj[u].on_receive(key, p, deliver)
 
@@ -150,9 +150,7 @@ def run(
                 m = msg.try_decode(msg.Measurement, raw, drops, run_id=RUN_ID)
                 if m is None or m.header.uav_id != u:
                     continue
-                pose = np.array([m.x_m, m.y_m, m.theta_rad])
-                applied = (m.applied_v_mps, m.applied_omega_radps) if m.command_held else None
-                out = pilots[u].step(m.header.tick, pose, applied)
+                out = pilots[u].on_measurement(m)
                 if out is None:
                     continue
                 tk = m.header.tick
@@ -170,9 +168,10 @@ def run(
                         log.trace = network_trace(pilots[u].ctrl)
             inbox[u].clear()
 
+    injectors = (plant_inj, *agent_inj.values())
     for k in range(k_total):
         clock.now_s = k * dt
-        for inj in (plant_inj, *agent_inj.values()):
+        for inj in injectors:
             inj.pump()
         for i, u in enumerate(ids):
             p = world.states[i]
@@ -185,7 +184,6 @@ def run(
         process_inboxes(k, stepped)
         # Within the tick, messages delayed by less than its sample arrive in time (the plant
         # collects commands until the tick's end, as in real time): deliver them in time order.
-        injectors = (plant_inj, *agent_inj.values())
         while True:
             due = [t for t in (inj.next_due() for inj in injectors) if t is not None]
             if not due or min(due) >= (k + 1) * dt:
@@ -203,9 +201,13 @@ def run(
         got: dict[int, tuple] = {}
         for raw in commands:
             c = msg.try_decode(msg.Command, raw, drops, run_id=RUN_ID)
-            if c is not None and c.header.tick == k and c.header.uav_id in pilots:
-                plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))
-                got[c.header.uav_id] = (c.v_mps, c.omega_radps, plan)
+            if c is None or c.header.tick != k or c.header.uav_id not in pilots:
+                continue  # malformed (counted), late or not flying
+            if not in_envelope(sc.vehicle, c.v_mps, c.omega_radps):
+                rejected += 1  # as the plant: never integrated
+                continue
+            plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))
+            got[c.header.uav_id] = (c.v_mps, c.omega_radps, plan)
         commands.clear()
         held = set()
         cmds = np.zeros((n, 2))
@@ -222,14 +224,15 @@ def run(
         if progress is not None:
             progress(k + 1, k_total)
     res = log.result(sc, solver, ids)
-    injectors = [("plant", 0, plant_inj)] + [("agent", u, agent_inj[u]) for u in ids]
+    named = [("plant", 0, plant_inj)] + [("agent", u, agent_inj[u]) for u in ids]
     res.faults = FaultReport(
         injectors=[
             {"role": r, "uav_id": u, "rules": [x.text for x in i.rules], "counters": i.counters}
-            for r, u, i in injectors
+            for r, u, i in named
         ],
         malformed_dropped=drops.total,
         command_misses=misses,
+        commands_rejected=rejected,
         planned_commands=hold.planned_commands,
         safe_commands=hold.safe_commands,
     )
