@@ -208,8 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--command-timeout",
         type=_positive_float,
         default=2.0,
-        help="seconds of missing commands after which a UAV gets a safe command (no turn, "
-        "slowing to faults.loiter_mps)",
+        help="seconds of missing commands after which a UAV gets a safe command (its last turn "
+        "rate held, slowing to faults.loiter_mps: an orbit)",
     )
     p.add_argument(
         "--departure-grace",
@@ -230,8 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--uavs",
         type=_count(1, 1000),
         default=1,
-        help="UAVs this process flies (default 1; more: consecutive places in the chain on one "
-        "session, for many-UAV simulations on one machine)",
+        help="UAVs this process flies (default 1; more: each joins at the tail in turn, all on "
+        "one session, for many-UAV simulations on one machine)",
     )
     p.add_argument(
         "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
