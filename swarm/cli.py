@@ -273,6 +273,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", type=Path)
     p.add_argument("--out", type=Path, default=Path("report"), help="output directory")
 
+    p = sub.add_parser(
+        "kernels",
+        help="the numeric kernels compiled ahead of time (agents run in ~40 MB instead of 180)",
+        description="Compile the kernels ahead of time (numba pycc, needs a C compiler), or "
+        "show which kernels this install runs. SWARM_KERNELS=auto|jit|aot selects (default "
+        "auto: the compiled module when built, else numba's JIT); SWARM_KERNELS_DIR is where "
+        "the module lives (default ~/.cache/swarm). `swarm up` and `swarm sim` build it when "
+        "missing.",
+    )
+    p.add_argument("action", choices=("build", "status"), help="build the module, or show")
+
     p = sub.add_parser("recover", help="restore a complete MCAP file from a truncated one")
     p.add_argument("file", type=Path)
     p.add_argument("--out", type=Path, help="output file (default FILE with .recovered.mcap)")
@@ -316,8 +327,22 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_kernels(args: argparse.Namespace) -> int:
+    from swarm import jit
+
+    path = jit.module_path()
+    if args.action == "build":
+        print(jit.build_in_subprocess())
+        return 0
+    built = path.exists()
+    print(f"SWARM_KERNELS={jit.mode()}; module {path} ({'built' if built else 'not built'})")
+    print(f"this install runs: {'aot' if jit.mode() != 'jit' and built else 'jit'}")
+    return 0
+
+
 COMMANDS = {
     "sim": cmd_sim,
+    "kernels": cmd_kernels,
     "up": "swarm.launcher:main",
     "plant": "plant.plant:main",
     "agent": "agents.agent:main",
@@ -352,6 +377,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in ("plant", "agent"):
         os.environ.setdefault("ZENOH_RUNTIME", SINGLE_THREAD_RUNTIME)
     handler = COMMANDS[args.command]
+    from swarm import jit
+
+    try:
+        jit.mode()  # SWARM_KERNELS validated
+        if args.command in ("sim", "up"):  # before any kernel is imported, here or in a child
+            jit.ensure_built()
+    except jit.KernelError as exc:
+        print(f"swarm: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     if isinstance(handler, str):
         import importlib
 

@@ -32,8 +32,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numba import njit
 
+from swarm.jit import njit
 from swarm.qp import (
     INFEASIBLE,
     MAX_ITER,
@@ -335,7 +335,7 @@ def _short_views(fw, iw, n, m):
     )  # fmt: skip
 
 
-@njit(cache=True)
+@njit(export="i8(f8[::1], i8[::1])")
 def dnn_kernel(fw, iw):
     """Full solve on the workspace; returns a status code (QPStatus.value).
 

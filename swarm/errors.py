@@ -9,12 +9,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from swarm.jit import njit
 from swarm.model import wrap_angle
 
 
-@njit(cache=True)
+@njit(export="f8[::1](f8[:], f8[:])")
 def tracking_error(ref, pose):
     """Eq 2 (SPEC §3): e = [x_e, y_e, theta_e] in the vehicle's body frame.
 
@@ -32,7 +32,7 @@ def tracking_error(ref, pose):
     return e
 
 
-@njit(cache=True)
+@njit(export="UniTuple(f8[:, ::1], 2)(f8, f8, f8)")
 def discrete_error_model(v_r, omega_r, dt_s):
     """Forward-Euler error model (eq 4-5), linearised at omega = omega_r (SPEC §3).
 

@@ -9,12 +9,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from swarm.jit import njit
 
 TWO_PI = 2.0 * math.pi
 
 
-@njit(cache=True)
+@njit(export="f8(f8)")
 def wrap_angle(a: float) -> float:
     """Wrap an angle [rad] to [-pi, pi)."""
     return (a + math.pi) % TWO_PI - math.pi
@@ -34,7 +35,7 @@ def _rk4_unicycle(x, y, th, v, w, h, substeps):
     return x, y, th
 
 
-@njit(cache=True)
+@njit(export="void(f8[:, :], f8[:], f8[:], f8, i8)")
 def rk4_step_all(states, v, w, dt_s, substeps):
     """Integrate every unicycle over one sample, in place.
 

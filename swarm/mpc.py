@@ -16,9 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from swarm.errors import discrete_error_model
+from swarm.jit import njit
 
 N_STATE = 3
 N_INPUT = 2
@@ -63,7 +63,7 @@ def prediction_matrices(v_r, omega_r, dt_s, n_p, n_c):
     return phi, theta
 
 
-@njit(cache=True)
+@njit(export="void(f8, f8, f8, i8, i8, " + "f8[:], " * 9 + "f8[:, :], f8[:], f8[:])")
 def fill_qp(
     v_r, omega_r, dt_s, n_p, n_c, e, u_prev, q_w, r_w, rho, u_min, u_max, du_min, du_max, w, b, h
 ):
@@ -118,7 +118,7 @@ def constraint_matrix(n_c: int, v1max: np.ndarray, v2max: np.ndarray) -> np.ndar
     return g
 
 
-@njit(cache=True)
+@njit(export="f8[::1](f8[::1], i8)")
 def shift_row_multipliers(y, n_c):
     """Warm start (SPEC §6b.5): shift each group's multipliers by one control step."""
     nu = N_INPUT * n_c

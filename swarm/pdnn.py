@@ -29,9 +29,9 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numba import njit
 
 from swarm.dnn import _fail_outputs, active_hash, remember, try_polish
+from swarm.jit import njit
 from swarm.qp import (
     INFEASIBLE,
     MAX_ITER,
@@ -95,7 +95,7 @@ def _certify_state(P, q, G, h, lb, ub, L, xhat, lam, s, rvar, rsgn, R, n, m, lp,
     return kkt_residual_nb(P, q, G, h, lb, ub, x, y, ylb, yub, work)
 
 
-@njit(cache=True)
+@njit(export="i8(f8[::1], i8[::1], f8[:, ::1])")
 def pdnn_kernel(fw, iw, traj):
     """Full solve of the §6 network on the workspace; returns a status code.
 

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numba import njit
+
+from swarm.jit import njit
 
 __all__ = [
     "QPResult",
@@ -310,7 +311,9 @@ def objective(P: np.ndarray, q: np.ndarray, x: np.ndarray) -> float:
     return float(0.5 * x @ P @ x + q @ x)
 
 
-@njit(cache=True)
+@njit(
+    export="f8(f8[:, :], f8[:], f8[:, :], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:], f8[:])"
+)
 def kkt_residual_nb(P, q, G, h, lb, ub, x, y, ylb, yub, work):
     """Compiled twin of :func:`kkt_residual` (same definition; NaN -> inf).
 
@@ -353,7 +356,7 @@ def kkt_residual_nb(P, q, G, h, lb, ub, x, y, ylb, yub, work):
     return res
 
 
-@njit(cache=True)
+@njit(export="f8(f8[:, :], f8[:], f8[:])")
 def objective_nb(P, q, x):
     """½ xᵀPx + qᵀx, compiled."""
     n = q.shape[0]

@@ -21,8 +21,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from numba import njit
 
+from swarm.jit import njit
 from swarm.qp import (
     INVALID,
     STATUS_BY_CODE,

@@ -11,7 +11,14 @@ from pathlib import Path
 
 import pytest
 
-from swarm.launcher import free_port, swarm_cmd
+from swarm import jit
+
+# Before any kernel is imported: the suite and every process it starts run the kernels compiled
+# ahead of time, as `swarm up` makes them (built once into SWARM_KERNELS_DIR, ~30 s). Run the
+# suite with SWARM_KERNELS=jit to test numba's JIT everywhere instead.
+jit.ensure_built()
+
+from swarm.launcher import free_port, swarm_cmd  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STARTED: list[subprocess.Popen] = []
@@ -69,8 +76,9 @@ def router():
 
 
 def pytest_sessionstart(session):
-    """Compile the numba kernels once, here, into their on-disk cache: on a fresh checkout the
-    processes the tests start would otherwise all compile at once and miss real-time ticks."""
+    """Under the JIT (SWARM_KERNELS=jit, or no C compiler) compile the numba kernels once, here,
+    into their on-disk cache: on a fresh checkout the processes the tests start would otherwise
+    all compile at once and miss real-time ticks. Under AOT these runs take a second."""
     from swarm import config, sim
 
     for solver in ("dnn", "pdnn", "exact"):

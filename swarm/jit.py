@@ -1,0 +1,265 @@
+"""The compiled kernels: numba's JIT, or the same functions compiled ahead of time (AOT).
+
+Every numeric kernel of ``swarm`` is decorated with :func:`njit` from here, not numba's.
+Importing numba costs a process ≈ 65 MB (LLVM) and loading the JIT's cached kernels as much
+again: an agent process was 180 MB, ten agents on a laptop 1.8 GB. The kernels that Python
+calls (those with an ``export`` signature) can instead be compiled once per machine into one
+extension module (``swarm kernels build``, numba's ``pycc``); a process that loads it never
+imports numba and runs in ≈ 40 MB, with the same arithmetic (the same LLVM code, generic
+x86-64/aarch64 target: results are bit-identical to the JIT's, tested).
+
+``SWARM_KERNELS`` selects: ``auto`` (default: the AOT module if built for these sources,
+numba and numpy, else the JIT), ``jit`` or ``aot`` (the module must exist). The module lives
+in ``SWARM_KERNELS_DIR`` (default ``$XDG_CACHE_HOME/swarm`` or ``~/.cache/swarm``), named by a
+hash of the kernel sources and versions, so that an edit or an upgrade never loads stale code.
+A kernel without an export signature, called from Python while AOT is in use (tests do),
+is compiled by numba on its first call.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.metadata
+import importlib.util
+import os
+import platform
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+# The modules holding kernels, in an order in which they import each other.
+KERNEL_MODULES = ("model", "errors", "qp", "mpc", "solvers", "dnn", "pdnn")
+MODES = ("auto", "jit", "aot")
+
+_exports: dict[str, tuple[str, str, str]] = {}  # symbol -> (module, function, signature)
+_kernels: list[
+    tuple[str, str, Callable, dict]
+] = []  # every kernel: (module, function, fn, options)
+_state: dict[str, object] = {}  # "mode", "module": resolved once per process
+
+
+class KernelError(RuntimeError):
+    """The kernels cannot be loaded or built as configured."""
+
+
+def mode() -> str:
+    """The ``SWARM_KERNELS`` setting, validated."""
+    value = os.environ.get("SWARM_KERNELS", "auto").strip().lower() or "auto"
+    if value not in MODES:
+        raise KernelError(f"SWARM_KERNELS={value!r}: allowed values are {', '.join(MODES)}")
+    return value
+
+
+def cache_dir() -> Path:
+    """Where the AOT module is built and looked for."""
+    explicit = os.environ.get("SWARM_KERNELS_DIR")
+    if explicit:
+        return Path(explicit)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "swarm"
+
+
+def module_name() -> str:
+    """The AOT module's name: a hash of the kernel sources, numba, numpy, Python and machine."""
+    h = hashlib.sha256()
+    here = Path(__file__).parent
+    for name in (*KERNEL_MODULES, "jit"):
+        h.update((here / f"{name}.py").read_bytes())
+    for dist in ("numba", "numpy", "llvmlite"):
+        h.update(f"{dist}={importlib.metadata.version(dist)};".encode())
+    h.update(f"{sys.version_info[:2]};{sys.implementation.cache_tag};{platform.machine()}".encode())
+    return f"swarm_kernels_{h.hexdigest()[:16]}"
+
+
+def module_path() -> Path:
+    """The AOT module's file (it may not exist)."""
+    return cache_dir() / (module_name() + importlib.machinery.EXTENSION_SUFFIXES[0])
+
+
+def _load(path: Path) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(path.name.split(".")[0], path)
+    if spec is None or spec.loader is None:
+        raise KernelError(f"{path}: not an extension module")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def aot_module() -> ModuleType | None:
+    """The AOT module in use in this process, or None (the JIT is)."""
+    if "mode" not in _state:
+        chosen = mode()
+        _state["mode"], _state["module"] = "jit", None
+        if chosen != "jit":
+            path = module_path()
+            if path.exists():
+                _state["mode"], _state["module"] = "aot", _load(path)
+            elif chosen == "aot":
+                raise KernelError(
+                    f"SWARM_KERNELS=aot but {path} is not built: run `swarm kernels build`"
+                )
+    return _state["module"]  # type: ignore[return-value]
+
+
+def active_mode() -> str:
+    """'aot' or 'jit': what this process runs."""
+    aot_module()
+    return str(_state["mode"])
+
+
+def _to_jit() -> None:
+    """Replace every kernel, wherever a ``swarm`` module holds it (its own module or one that
+    imported it), by numba's dispatcher: a kernel without an export signature was called from
+    Python while the AOT module is in use (tests do). All at once, because a kernel compiled
+    now resolves the kernels it calls through its globals, and numba can call neither a
+    Python proxy nor an AOT function."""
+    if _state.get("jitted"):
+        return
+    _state["jitted"] = True
+    import numba
+
+    jitted = {id(obj): numba.njit(**options)(fn) for obj, fn, options in _kernels}
+    for name, module in list(sys.modules.items()):
+        if name == "swarm" or name.startswith("swarm."):
+            space = vars(module)
+            for attr, value in list(space.items()):
+                if id(value) in jitted:
+                    space[attr] = jitted[id(value)]
+
+
+class _Internal:
+    """An internal kernel under AOT: numba's JIT on its first call from Python."""
+
+    def __init__(self, fn: Callable) -> None:
+        self.py_func, self.__name__, self.__doc__ = fn, fn.__name__, fn.__doc__
+
+    def __call__(self, *args):
+        _to_jit()
+        return vars(sys.modules[self.py_func.__module__])[self.__name__](*args)
+
+
+def symbol(module: str, function: str) -> str:
+    """The AOT module's name for ``module.function``."""
+    return f"{module.rsplit('.', 1)[-1]}__{function}"
+
+
+def njit(export: str | None = None, **options) -> Callable[[Callable], Callable]:
+    """numba's ``njit(**options)``; ``export`` is the numba signature under which the
+    function is compiled ahead of time (given for the kernels Python calls)."""
+    options.setdefault("cache", True)
+
+    def decorate(fn: Callable) -> Callable:
+        name = symbol(fn.__module__, fn.__name__)
+        if export is not None:
+            _exports[name] = (fn.__module__, fn.__name__, export)
+        module = aot_module()
+        if module is None:
+            import numba
+
+            return numba.njit(**options)(fn)
+        if export is not None:
+            compiled = getattr(module, name, None)
+            if compiled is None:
+                raise KernelError(f"{module.__file__} lacks {name}: rebuild it")
+        else:
+            compiled = _Internal(fn)
+        _kernels.append((compiled, fn, options))
+        return compiled
+
+    return decorate
+
+
+def build(directory: Path | None = None, verbose: bool = False) -> Path:
+    """Compile every exported kernel into the AOT module (≈ 1 min on 2 cores), in this
+    process, which must run the JIT (``SWARM_KERNELS=jit``); returns the module's path.
+    Written under a temporary name and renamed: concurrent builds never load a torn file."""
+    if active_mode() != "jit":
+        raise KernelError(
+            "build the AOT kernels in a process that runs the JIT (SWARM_KERNELS=jit)"
+        )
+    import importlib
+    import tempfile
+
+    from numba.pycc import CC
+
+    for name in KERNEL_MODULES:
+        importlib.import_module(f"swarm.{name}")
+    target = Path(directory) if directory is not None else cache_dir()
+    target.mkdir(parents=True, exist_ok=True)
+    name = module_name()
+    with tempfile.TemporaryDirectory(dir=target, prefix=".build-") as tmp:
+        cc = CC(name)
+        cc.output_dir = tmp
+        cc.verbose = verbose
+        if not _exports:
+            raise KernelError("no kernel registered an export signature")
+        for sym, (mod, func, sig) in sorted(_exports.items()):
+            dispatcher = getattr(sys.modules[mod], func)
+            cc.export(sym, sig)(dispatcher.py_func)
+        cc.compile()
+        (built,) = Path(tmp).glob(name + ".*")
+        final = target / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
+        os.replace(built, final)
+    return final
+
+
+def exported() -> dict[str, tuple[str, str, str]]:
+    """symbol -> (module, function, signature) of every kernel compiled ahead of time (the
+    kernel modules must be imported)."""
+    return dict(_exports)
+
+
+def build_in_subprocess(directory: Path | None = None, timeout_s: float = 1800.0) -> Path:
+    """:func:`build` in a fresh interpreter that runs the JIT (this one may run the AOT
+    module already); returns the module's path."""
+    import subprocess
+
+    env = dict(os.environ, SWARM_KERNELS="jit")
+    if directory is not None:
+        env["SWARM_KERNELS_DIR"] = str(directory)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "swarm.jit"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=timeout_s,
+            check=False,
+        )
+    except subprocess.TimeoutExpired as exc:
+        raise KernelError(f"building the AOT kernels took over {timeout_s:.0f} s") from exc
+    if done.returncode != 0:
+        tail = "\n".join((done.stderr or done.stdout).strip().splitlines()[-15:])
+        raise KernelError(f"building the AOT kernels failed (exit {done.returncode}):\n{tail}")
+    return Path(done.stdout.strip().splitlines()[-1])
+
+
+def ensure_built(announce: Callable[[str], None] | None = None) -> Path | None:
+    """The AOT module, built now if it is missing (``swarm up`` and ``swarm sim`` call this
+    before any kernel is imported); None when the JIT is to be used: ``SWARM_KERNELS=jit``, or
+    the build failed (no C compiler, say) under ``auto``, which ``announce`` is told."""
+    say = announce or (lambda text: print(text, file=sys.stderr, flush=True))
+    chosen = mode()
+    if chosen == "jit":
+        return None
+    path = module_path()
+    if path.exists():
+        return path
+    say(f"swarm: compiling the kernels ahead of time into {path} (once per install, ~30 s)")
+    try:
+        return build_in_subprocess()
+    except (KernelError, OSError, TimeoutError) as exc:
+        if chosen == "aot":
+            raise
+        say(f"swarm: warning: {exc}\nswarm: running numba's JIT instead")
+        return None
+
+
+if __name__ == "__main__":  # python -m swarm.jit: build into SWARM_KERNELS_DIR, print the path
+    # Through the importable module: the kernel modules register their exports there, not in
+    # this __main__.
+    from swarm import jit as _jit
+
+    print(_jit.build())
