@@ -53,11 +53,12 @@ SHELL ["/bin/sh", "-eu", "-c"]
 # uid 1000: the usual first user on a Linux host, so bind-mounted output is theirs by
 # default; compose may still run any service as another uid (the recorder does).
 # numba caches compiled code (cache=True) next to the module by default, in the
-# root-owned site-packages, and fails there; NUMBA_CACHE_DIR points it elsewhere.
+# root-owned site-packages, and fails there; NUMBA_CACHE_DIR points it elsewhere. The
+# kernels compiled ahead of time live in SWARM_KERNELS_DIR.
 RUN useradd --uid 1000 --user-group --create-home --shell /usr/sbin/nologin swarm \
-    && mkdir -p /recordings /var/cache/numba \
+    && mkdir -p /recordings /var/cache/numba /var/cache/swarm \
     && chown swarm:swarm /recordings \
-    && chmod 1777 /var/cache/numba
+    && chmod 1777 /var/cache/numba /var/cache/swarm
 
 # HOME is fixed (not taken from /etc/passwd) so that a service run as another uid (the
 # recorder runs as the invoking user) still finds the Rerun settings written below.
@@ -68,6 +69,7 @@ ENV PATH=/opt/venv/bin:$PATH \
     PIP_NO_CACHE_DIR=1 \
     PIP_ROOT_USER_ACTION=ignore \
     NUMBA_CACHE_DIR=/var/cache/numba \
+    SWARM_KERNELS_DIR=/var/cache/swarm \
     MPLCONFIGDIR=/tmp/matplotlib \
     HOME=/home/swarm
 WORKDIR /home/swarm
@@ -90,10 +92,12 @@ RUN PIP_NO_INDEX=1 PIP_FIND_LINKS=/opt/buildreqs pip install /src \
     && swarm --help >/dev/null
 # Numeric, so that runtimes can tell it is not root without reading /etc/passwd.
 USER 1000:1000
-# Compile every numba function once, here, into the image's cache (as the runtime user,
-# who owns it): a cold agent spends ~20 s in the JIT on its first ticks (much more with
-# several agents sharing the cores), a warm one starts at once. The short in-process run
-# of the paper scenario reaches every function of the dnn and pdnn solvers. On a host
-# with another CPU numba misses this cache and compiles again, in the container.
-RUN swarm sim paper --set scenario.duration_s=2 --no-record --quiet >/dev/null \
+# The kernels compiled ahead of time, here (generic CPU target: the image runs on any host
+# of its architecture): agents then never load numba (70 MB per process instead of 180)
+# and start at once. A base without a C compiler (python:3.11-slim) gets numba's JIT
+# instead, its cache filled here, as the runtime user who owns it: a cold agent would
+# spend ~20 s in the JIT on its first ticks. The short runs of the paper scenario reach
+# every function of the dnn and pdnn solvers.
+RUN if command -v cc >/dev/null; then swarm kernels build; fi \
+    && swarm sim paper --set scenario.duration_s=2 --no-record --quiet >/dev/null \
     && swarm sim paper --solver pdnn --set scenario.duration_s=2 --no-record --quiet >/dev/null

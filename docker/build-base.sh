@@ -13,8 +13,11 @@ source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 
 SUITE="${SWARM_BASE_SUITE:-bookworm}"
 MIRROR="${SWARM_BASE_MIRROR:-http://deb.debian.org/debian}"
-# ca-certificates: pip inside the image build talks HTTPS to PyPI.
-PACKAGES="python3,python3-venv,python3-pip,ca-certificates"
+# ca-certificates: pip inside the image build talks HTTPS to PyPI. gcc, libc6-dev and
+# python3-dev: the image compiles the numeric kernels ahead of time (`swarm kernels build`),
+# so that its agents run without numba's JIT (70 MB per process instead of 180); g++
+# because numba's pycc insists on finding a C++ compiler too.
+PACKAGES="python3,python3-venv,python3-pip,ca-certificates,gcc,g++,libc6-dev,python3-dev"
 
 key="$( { echo "$SUITE $MIRROR $PACKAGES"; cat "${BASH_SOURCE[0]}"; } | content_key)"
 

@@ -103,11 +103,14 @@ def test_image_builds_from_the_local_base(image):
     for cmd in ("router", "plant", "agent", "record"):
         run(["docker", "run", "--rm", image, cmd, "--help"], timeout=120)
     out = run(["docker", "run", "--rm", "--entrypoint", "sh", image, "-c",
-               "id -u; python -V; test -w \"$NUMBA_CACHE_DIR\" && echo writable"])  # fmt: skip
-    uid, version, writable = out.stdout.split("\n")[:3]
+               "id -u; python -V; test -w \"$NUMBA_CACHE_DIR\" && echo writable; "
+               "swarm kernels status | tail -n 1"])  # fmt: skip
+    uid, version, writable, kernels = out.stdout.split("\n")[:4]
     assert uid == "1000"
     assert version.startswith("Python 3.11")
     assert writable == "writable", "numba's cache dir must be writable by the non-root user"
+    # The local base has a C compiler: the image's processes run the AOT kernels, no numba.
+    assert kernels == "this install runs: aot", out.stdout
 
 
 class Project:
