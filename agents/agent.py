@@ -144,7 +144,7 @@ class Agent:
         # The command first: the plant waits for it; the state is for the follower's next
         # ticks (D >= 1), the telemetry for the recorder.
         cmd, state = msg.command_and_state(
-            self.run_id, m, out.v_mps, out.omega_radps, out.plan, int(out.mode)
+            self.run_id, m, out.v_mps, out.omega_radps, out.plan, int(out.mode), out.policy
         )
         # The hot path is not validated at the sender (27 % of a tick's Python, measured):
         # receivers validate everything, and the plant rejects a bad command.

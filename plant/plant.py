@@ -1,8 +1,9 @@
 """``swarm plant``: owns the true states, the disturbances and the clock (DESIGN.md).
 
 Per tick k: publish every UAV's measurement, collect the commands for k (lockstep: until all
-live agents answered or the deadline passed, then hold the last command and count a miss;
-real time: until the tick's wall-clock end), integrate (``swarm.world``), publish the truth.
+live agents answered or the deadline passed, then fly the UAV's policy or plan on its true
+pose (``swarm.command_hold``) and count a miss; real time: until the tick's wall-clock end),
+integrate (``swarm.world``), publish the truth.
 Agents join through a queryable and are watched through liveliness tokens.
 """
 
@@ -96,7 +97,10 @@ class Plant:
         self.assigned: dict[tuple[str, int], tuple[int, np.ndarray]] = {}  # (name, pid) -> id
         self.joined_at: dict[int, float] = {}
         _, loiter_mps = safe_mode_settings(sc)
-        self.hold = CommandHold(self.dt, command_timeout_s, loiter_mps)
+        # A missing command: the UAV's policy on its true pose, else its plan (swarm.command_hold).
+        self.hold = CommandHold(
+            self.dt, command_timeout_s, loiter_mps, sc.vehicle, (sc.mpc.du_min, sc.mpc.du_max)
+        )
 
     # ------------------------------------------------------------------ membership
     def on_join(self, payload: bytes) -> bytes:
@@ -316,7 +320,7 @@ class Plant:
                 else:
                     self.command_misses += 1
                     missed.append(u)
-                    self.hold.missed(u)
+                    self.hold.missed(u, self.world.pose(u))
                 cmds[i] = self.hold.command(u)
             self.held = set(missed)
             self.world.step(k, cmds)
@@ -335,7 +339,7 @@ class Plant:
     def _collect_commands(
         self, k: int, ids: set[int], t_start: float
     ) -> dict[int, tuple[float, float, list]]:
-        got: dict[int, tuple[float, float, list]] = {}  # uav -> (v, omega, plan)
+        got: dict[int, tuple[float, float, list, list]] = {}  # uav -> (v, omega, plan, policy)
         # Real time starts once every UAV sent its first command (tick 0 is waited for as in
         # lockstep): a UAV without any command would stand still while the others fly on.
         lockstep = not self.realtime or k == 0
@@ -386,7 +390,7 @@ class Plant:
                     )
                 return
             plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))  # equal (decode)
-            got[u] = (c.v_mps, c.omega_radps, plan)
+            got[u] = (c.v_mps, c.omega_radps, plan, msg.policy_of(c))  # decoded if needed
         elif tag == "telemetry":
             # Kept raw, decoded for the summary: decoding here delays the tick (measured 21 us
             # per UAV and tick in the command-collecting loop).
@@ -563,6 +567,7 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             commands_rejected=plant.commands_rejected,
             safe_commands=plant.hold.safe_commands,
             planned_commands=plant.hold.planned_commands,
+            policy_commands=plant.hold.policy_commands,
             departures=plant.departures,
             joins=plant.joins,
             tick_time_p50_s=float(np.percentile(plant.tick_times, 50))

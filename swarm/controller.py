@@ -14,6 +14,11 @@ held an older one): the observer and u(k-1) then use the input really applied. F
 the command we only *meant* to apply makes each held command look like a disturbance step,
 which the observer (pole 0.5) and the MPC amplify into a divergent oscillation (measured with
 20 % of the commands dropped).
+
+With each command the controller also sends a **policy** for the next ticks whose references
+it already knows (:meth:`Controller._policy`, :class:`swarm.command_hold.PolicySample`): its
+affine law around the plan, which the plant flies on the UAV's true pose when a command is
+lost (packetized predictive control with local feedback).
 """
 
 from __future__ import annotations
@@ -23,10 +28,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
+from swarm.command_hold import PolicySample
 from swarm.config import Scenario
 from swarm.errors import discrete_error_model, tracking_error
-from swarm.mpc import MpcProblem, MpcWeights, shift_row_multipliers
+from swarm.mpc import MpcProblem, MpcWeights, first_move_gain, shift_row_multipliers
 from swarm.observer import DisturbanceObserver, compensation
 from swarm.qp import QPResult, QPStatus
 
@@ -56,6 +63,22 @@ def planned_commands(
         out[j - 1, 0] = min(max(v_r * math.cos(e[2]) - u_c[0], v_min), v_max)
         out[j - 1, 1] = min(max(w_r - u_c[1], -w_max), w_max)
     return out
+
+
+@njit(cache=True)
+def policy_rollout_nb(steps, e, u, u_c, u_d, d_hat, v_r, w_r, refs, dt_s, e_out, u_c_out):
+    """Compiled body of :meth:`Controller._policy`: rows j = 0 .. M-1 of e_out (M, 3) and
+    u_c_out (M, 2) for tick k+1+j. steps (Nc, 2) the optimal du's; e (3,), u, u_c, u_d, d_hat
+    (2,) of tick k at reference speeds v_r, w_r; refs (M, 5) of ticks k+1 .."""
+    a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
+    e, u, u_c = e.copy(), u.copy(), u_c.copy()
+    for j in range(refs.shape[0]):
+        e = a_bar @ e + b_bar @ (u_c + d_hat)
+        a_bar, b_bar = discrete_error_model(refs[j, 3], refs[j, 4], dt_s)
+        u = u + steps[j + 1]
+        u_c = u + u_d
+        e_out[j] = e
+        u_c_out[j] = u_c
 
 
 def mpc_weights(sc: Scenario) -> MpcWeights:
@@ -97,6 +120,7 @@ class ControlStep:
     qp: QPResult
     step_time_s: float
     plan: np.ndarray  # (Nc - 1, 2) planned (v, omega) for ticks k+1.. (see planned_commands)
+    policy: tuple[PolicySample, ...] = ()  # for ticks k+1.. (see Controller._policy)
 
 
 class Controller:
@@ -126,6 +150,7 @@ class Controller:
         self._y_prev: np.ndarray | None = None
         self._pending: tuple | None = None  # the last sample, observer not yet advanced
         self._last_plan = np.zeros((0, 2))
+        self._gains: dict[tuple[float, float], np.ndarray] = {}  # see _cached_gain
         vs = sc.vehicle
         self._limits = (vs.v_min_mps, vs.v_max_mps, vs.omega_max_radps)
 
@@ -189,13 +214,15 @@ class Controller:
         gap_ticks: int = 0,
         preview: np.ndarray | None = None,
         gap_refs: np.ndarray | None = None,
+        refs: np.ndarray | None = None,
     ) -> ControlStep:
         """One sample. pose : (3,) [m, m, rad] measured; ref : (5,) [m, m, rad, m/s, rad/s];
         applied : the (v, omega) the plant applied over the previous sample if it was not the
         command of our previous step (None: it was); gap_ticks : samples since our previous
         step whose measurements were lost (0: none); preview : (M, 2) the reference speeds of the
         next ticks if known (for the plan, see :func:`planned_commands`); gap_refs : (gap, 2) the
-        reference speeds of the unmeasured samples, if known."""
+        reference speeds of the unmeasured samples, if known; refs : (M, 5) the references of
+        ticks k+1 .. k+M if known (for the policy, see :meth:`_policy`)."""
         t0 = time.perf_counter_ns()
         if gap_ticks > 0:
             self._close_gap(applied, gap_ticks, gap_refs)
@@ -237,9 +264,56 @@ class Controller:
         self._pending = (d_hat, e, u_c, u_d, v_r, w_r)
         self.u_prev = u
         plan = self._last_plan = self._plan(qp, e, u, u_c, u_d, v_r, w_r, preview)
+        policy = self._policy(qp, e, u, u_c, u_d, d_hat, v_r, w_r, refs)
         return ControlStep(
-            v_sat, w_sat, e, ref, u, u_c, d_hat, qp, (time.perf_counter_ns() - t0) * 1e-9, plan
-        )
+            v_sat, w_sat, e, ref, u, u_c, d_hat, qp, (time.perf_counter_ns() - t0) * 1e-9, plan,
+            policy,
+        )  # fmt: skip
+
+    def _cached_gain(self, v_r: float, w_r: float) -> np.ndarray:
+        """:meth:`policy_gain`, remembered for the last few reference speeds: a follower's
+        references of ticks k+1 .. k+D were already those of its previous ticks' policies."""
+        key = (v_r, w_r)
+        k = self._gains.get(key)
+        if k is None:
+            if len(self._gains) >= 16:
+                self._gains.clear()
+            k = self._gains[key] = self.policy_gain(v_r, w_r)
+            k.setflags(write=False)  # shared by the policy samples of several ticks
+        return k
+
+    def policy_gain(self, v_r: float, w_r: float) -> np.ndarray:
+        """(2, 3) K = d u_c / d e of this controller's law at reference speeds [m/s, rad/s]:
+        u_c = u(k-1) + du*(e) + u_d with du* the MPC's first move
+        (:func:`swarm.mpc.first_move_gain`, constraints inactive) and u_d = -d_hat,
+        d_hat = z + L e (eq 27, z fixed by the previous sample), so K = K_mpc - L."""
+        k = first_move_gain(self.weights, v_r, w_r)[:, :3]
+        return k - self.observer.gain if self.observer is not None else k.copy()
+
+    def _policy(
+        self, qp: QPResult, e, u, u_c, u_d, d_hat, v_r: float, w_r: float, refs
+    ) -> tuple[PolicySample, ...]:
+        """The policy for ticks k+1 .. k+M (M = min(Nc - 1, len(refs))): the plan's sample j
+        (u(k+j) = u(k) + the planned du's, u_d held: at the predicted error the observer's
+        estimate does not change), the error the MPC predicts for it (e rolled forward with
+        the model and the input flown plus d_hat: the disturbance it compensates), the
+        reference of that tick and the law's gain there (:meth:`policy_gain`). The plant flies
+        it when the command of tick k+j is missing (:func:`swarm.command_hold.policy_command`).
+
+        Why: the plan alone is open loop over the lost sample; this feeds back the pose the
+        plant sees. Measured on paper-disturbed with 20 % of the commands lost: 1.03-1.09x the
+        fault-free error, against 2.2-3.3x with the plan. Rolling e forward without d_hat (as
+        the plan's speeds do) biases e_pred by B d_hat: 9-12x (median, measured)."""
+        n_c = self.weights.n_c
+        if refs is None or not len(refs) or qp.status != QPStatus.SOLVED or n_c < 2:
+            return ()
+        refs = np.array(refs[: n_c - 1], dtype=float)  # a copy: the samples keep its rows
+        m = len(refs)
+        e_pred, u_cs = np.empty((m, 3)), np.empty((m, 2))
+        policy_rollout_nb(qp.x[: 2 * n_c].reshape(-1, 2), e, u, u_c, u_d, d_hat, v_r, w_r, refs,
+                          self.weights.dt_s, e_pred, u_cs)  # fmt: skip
+        gains = [self._cached_gain(float(r[3]), float(r[4])) for r in refs]
+        return tuple(PolicySample(refs[j], e_pred[j], u_cs[j], gains[j]) for j in range(m))
 
     def _plan(self, qp: QPResult, e, u, u_c, u_d, v_r: float, w_r: float, preview) -> np.ndarray:
         """The commands the MPC plans for ticks k+1 .. k+Nc-1: u(k+j) = u(k) + sum du (eq 19

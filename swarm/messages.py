@@ -23,9 +23,10 @@ import math
 import struct
 import threading
 import zlib
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any, Final, TypeVar
 
+import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.descriptor import FieldDescriptor
@@ -42,6 +43,7 @@ __all__ = [
     "WORLD_FRAME",
     "AgentState",
     "Command",
+    "CommandPolicy",
     "DecodeError",
     "DropCounter",
     "EncodeError",
@@ -81,6 +83,7 @@ __all__ = [
     "msg_type_of",
     "new",
     "peek_header",
+    "policy_of",
     "pose_in_frame",
     "seal",
     "try_decode",
@@ -249,16 +252,27 @@ def new(
 
 
 def command_and_state(
-    run_id: str, m: pb.Measurement, v_mps: float, omega_radps: float, plan: Any, mode: int
+    run_id: str,
+    m: pb.Measurement,
+    v_mps: float,
+    omega_radps: float,
+    plan: Any,
+    mode: int,
+    policy: Iterable[Any] = (),
 ) -> tuple[pb.Command, pb.AgentState]:
     """An agent's Command (for the plant) and AgentState (for its follower) answering the
     Measurement ``m``: the same tick, stamp and UAV; plan (M, 2) [m/s, rad/s] for the ticks
-    after; the state repeats whether the plant flew another command over the last tick."""
+    after, policy its (ref (5,), e_pred (3,), u_c (2,), gain (2, 3)) samples for them
+    (swarm.command_hold.PolicySample); the state repeats whether the plant flew another
+    command over the last tick."""
     h = m.header
     plan_v, plan_w = [float(r[0]) for r in plan], [float(r[1]) for r in plan]
+    pol = list(policy)
+    flat = [np.concatenate([np.ravel(p[i]) for p in pol]).tolist() if pol else [] for i in range(4)]
     cmd = new(
         Command, run_id, h.tick, h.stamp_ns, h.uav_id, v_mps=v_mps, omega_radps=omega_radps,
-        plan_v_mps=plan_v, plan_omega_radps=plan_w,
+        plan_v_mps=plan_v, plan_omega_radps=plan_w, policy_ref=flat[0], policy_e_pred=flat[1],
+        policy_u_c=flat[2], policy_gain=flat[3],
     )  # fmt: skip
     state = new(
         AgentState, run_id, h.tick, h.stamp_ns, h.uav_id, x_m=m.x_m, y_m=m.y_m,
@@ -267,6 +281,40 @@ def command_and_state(
         applied_v_mps=m.applied_v_mps, applied_omega_radps=m.applied_omega_radps,
     )  # fmt: skip
     return cmd, state
+
+
+class CommandPolicy(Sequence):
+    """A decoded Command's policy, tick after tick: item j is (ref (5,), e_pred (3,), u_c (2,),
+    gain (2, 3)) arrays for tick k+1+j (the fields of swarm.command_hold.PolicySample). Lazy:
+    the plant keeps every command's policy and needs one only when a command is lost
+    (converting each on receipt cost 14 us per command, measured)."""
+
+    __slots__ = ("_c", "_m")
+
+    def __init__(self, c: pb.Command) -> None:
+        self._c, self._m = c, len(c.policy_u_c) // 2
+
+    def __len__(self) -> int:
+        return self._m
+
+    def __getitem__(self, j):  # type: ignore[override]
+        if isinstance(j, slice):
+            return [self[i] for i in range(*j.indices(self._m))]
+        if not -self._m <= j < self._m:
+            raise IndexError(j)
+        j %= self._m
+        c = self._c
+        return (
+            np.array(c.policy_ref[5 * j : 5 * j + 5], dtype=float),
+            np.array(c.policy_e_pred[3 * j : 3 * j + 3], dtype=float),
+            np.array(c.policy_u_c[2 * j : 2 * j + 2], dtype=float),
+            np.array(c.policy_gain[6 * j : 6 * j + 6], dtype=float).reshape(2, 3),
+        )
+
+
+def policy_of(c: pb.Command) -> CommandPolicy:
+    """A decoded Command's policy (:class:`CommandPolicy`, a lazy sequence; empty if none)."""
+    return CommandPolicy(c)
 
 
 # --- validation ---------------------------------------------------------------------------------
@@ -324,6 +372,14 @@ def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple
             return "invalid_value", f"{name} has {n} values, expected {length}"
     if expected is Command and len(msg.plan_v_mps) != len(msg.plan_omega_radps):  # type: ignore[attr-defined]
         return "invalid_value", "plan_v_mps and plan_omega_radps differ in length"
+    if expected is Command:
+        c: Any = msg
+        m = len(c.policy_u_c) // 2
+        got = (len(c.policy_ref), len(c.policy_e_pred), len(c.policy_u_c), len(c.policy_gain))
+        if got != (5 * m, 3 * m, 2 * m, 6 * m):
+            return "invalid_value", (
+                f"policy_ref/e_pred/u_c/gain have {got} values, not 5/3/2/6 per tick"
+            )
     if expected is NetworkTrace:
         n = len(msg.values)  # type: ignore[attr-defined]
         rows, cols = msg.n_iterations, msg.n_states  # type: ignore[attr-defined]
@@ -537,6 +593,10 @@ def example(cls: type[M], *, run_id: str = "example", tick: int = 7, uav_id: int
             "omega_radps": -0.2,
             "plan_v_mps": [1.0, 0.9],
             "plan_omega_radps": [-0.1, 0.0],
+            "policy_ref": [1.5, -2.0, 0.3, 1.0, 0.05],
+            "policy_e_pred": [0.02, -0.01, 0.004],
+            "policy_u_c": [-0.05, 0.01],
+            "policy_gain": [-2.0, -0.02, -0.06, 0.01, -0.23, -4.7],
         },
         AgentState: {
             "x_m": 1.0,

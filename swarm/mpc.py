@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from swarm.errors import discrete_error_model
+from swarm.qp import bwd_solve, cholesky, fwd_solve
 
 N_STATE = 3
 N_INPUT = 2
@@ -98,6 +99,42 @@ def fill_qp(
         h[nu + i] = -u_min[c] + u_prev[c]
         h[2 * nu + i] = du_max[c]
         h[3 * nu + i] = -du_min[c]
+
+
+@njit(cache=True)
+def first_move_gain_nb(v_r, omega_r, dt_s, n_p, n_c, q_w, r_w):
+    """Compiled body of :func:`first_move_gain` (a Cholesky solve of H against F's rows)."""
+    phi, theta = prediction_matrices(v_r, omega_r, dt_s, n_p, n_c)
+    nu = N_INPUT * n_c
+    qtheta = theta.copy()
+    for r in range(N_STATE * n_p):
+        qtheta[r, :] *= q_w[r % N_STATE]
+    hess = theta.T @ qtheta
+    for i in range(nu):
+        hess[i, i] += r_w[i % N_INPUT]
+    f = qtheta.T @ phi  # (nu, 5)
+    chol = np.zeros((nu, nu))
+    cholesky(hess, chol, nu)  # H = Theta' Qbar Theta + Rbar > 0 (R > 0)
+    y, x = np.empty(nu), np.empty(nu)
+    out = np.empty((N_INPUT, N_AUG))
+    for c in range(N_AUG):
+        fwd_solve(chol, f[:, c].copy(), y, nu)
+        bwd_solve(chol, y, x, nu)
+        out[0, c] = -x[0]
+        out[1, c] = -x[1]
+    return out
+
+
+def first_move_gain(wts: MpcWeights, v_r: float, omega_r: float) -> np.ndarray:
+    """(2, 5) sensitivity d du*(k) / d x_tilde(k) of the MPC's first move, x_tilde = [e; u(k-1)].
+
+    At inactive constraints the slacks are zero and the QP reduces to min 1/2 dU' H dU + dU' F
+    x_tilde (H = Theta' Qbar Theta + Rbar, F = Theta' Qbar Phi), so dU* = -H^-1 F x_tilde and
+    the first move's gain is the first two rows of -H^-1 F. The plant flies it for a lost
+    command (:class:`swarm.command_hold.PolicySample`)."""
+    return first_move_gain_nb(
+        float(v_r), float(omega_r), wts.dt_s, wts.n_p, wts.n_c, wts.q_w, wts.r_w
+    )
 
 
 def constraint_matrix(n_c: int, v1max: np.ndarray, v2max: np.ndarray) -> np.ndarray:

@@ -9,8 +9,8 @@ predecessor's broadcast of tick k - D from a :class:`BridgingBuffer` (dead-recko
 missing); a predecessor silent for longer than ``safe_after_s`` puts the UAV in safe mode (hold
 heading, slow to the loiter speed at ``SAFE_DECEL_MPS2``) until its messages return.
 
-Lost measurements (the UAV's own, from the plant): the plant flew the plan sent with the last
-command meanwhile (networked MPC, :class:`swarm.command_hold.CommandHold`). At the next
+Lost measurements (the UAV's own, from the plant): the plant flew the policy or plan sent with
+the last command meanwhile (networked MPC, :class:`swarm.command_hold.CommandHold`). At the next
 measurement the controller closes the last sample it computed, runs its observer over the gap
 on the errors the model predicts from the inputs flown (with the gap's reference speeds), and
 takes u(k-1) from what the plant says it flew (:meth:`swarm.controller.Controller.step`,
@@ -56,6 +56,12 @@ class PilotOutput:
     def plan(self) -> np.ndarray:
         """(Nc - 1, 2) planned (v, omega) for the next ticks; empty in safe mode."""
         return self.step.plan if self.step is not None else np.zeros((0, 2))
+
+    @property
+    def policy(self) -> tuple:
+        """The controller's policy samples for the next ticks (swarm.command_hold.PolicySample);
+        empty in safe mode."""
+        return self.step.policy if self.step is not None else ()
 
 
 class Pilot:
@@ -128,6 +134,22 @@ class Pilot:
             rows.append(self.buffer.state(t)[3:5])
         return np.array(rows) if rows else None
 
+    def upcoming(self, k: int) -> np.ndarray | None:
+        """(M, 5) references of ticks k+1 .. k+M known now (M <= Nc - 1), for the policy sent
+        with the command: the mission trajectory's, or the predecessor's broadcasts already
+        received (with D = 3 the next three)."""
+        n = self.sc.mpc.horizon_control - 1
+        if self.pred_id == 0:
+            rows = [self.trajectory.at((k + j) * self.dt_s) for j in range(1, n + 1)]
+        else:
+            rows = []
+            for j in range(1, n + 1):
+                t = self.buffer.wanted_tick(k + j)
+                if not self.buffer.has(t):
+                    break
+                rows.append(self.buffer.state(t))
+        return np.array(rows, dtype=float) if rows else None
+
     def step(
         self, k: int, pose: np.ndarray, applied: tuple[float, float] | None = None
     ) -> PilotOutput | None:
@@ -160,7 +182,7 @@ class Pilot:
             refs = [self.reference(t)[0] for t in range(k - gap, k)]
             if all(r is not None for r in refs):
                 gap_refs = np.array([r[3:5] for r in refs])
-        st = self.ctrl.step(pose, ref, applied, gap, self.preview(k), gap_refs)
+        st = self.ctrl.step(pose, ref, applied, gap, self.preview(k), gap_refs, self.upcoming(k))
         self.last_v_mps = st.v_mps
         mode = Mode.NORMAL if stale == 0 else Mode.DEAD_RECKONING
         return PilotOutput(st.v_mps, st.omega_radps, mode, stale, st)

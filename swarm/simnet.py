@@ -6,7 +6,7 @@ and AgentState) is encoded as on the wire and passed through fault injectors
 processes': one injector per publisher, role "plant" or "agent" and the UAV id), then decoded
 by its receiver, which runs the processes' own logic: :class:`swarm.pilot.Pilot` for an agent
 (bridging, safe mode, lost measurements), :class:`swarm.command_hold.CommandHold` for the
-plant (plan, hold, safe command). Delays and reordering run on the simulation's clock (a
+plant (policy, plan, hold, safe command). Delays and reordering run on the simulation's clock (a
 message delayed by 150 ms with dt = 100 ms is delivered before tick k + 2), so a run is
 deterministic. Telemetry is not carried (nothing in the loop reads it): rules on it inject
 nothing here.
@@ -48,6 +48,7 @@ class FaultReport:
     command_misses: int = 0
     commands_rejected: int = 0  # outside the vehicle's envelope
     planned_commands: int = 0
+    policy_commands: int = 0  # of the planned ones, flown from the policy
     safe_commands: int = 0
 
     def to_dict(self) -> dict:
@@ -56,6 +57,7 @@ class FaultReport:
             "command_misses": self.command_misses,
             "commands_rejected": self.commands_rejected,
             "planned_commands": self.planned_commands,
+            "policy_commands": self.policy_commands,
             "safe_commands": self.safe_commands,
             "malformed_dropped": self.malformed_dropped,
             "injectors": self.injectors,
@@ -66,7 +68,8 @@ class FaultReport:
         inj = ", ".join(f"{k} {v}" for k, v in self.totals().items() if v) or "nothing"
         return (
             f"faults: injected {inj}; commands missed {self.command_misses} (flown from the "
-            f"plan {self.planned_commands}, safe {self.safe_commands}); malformed dropped "
+            f"plan {self.planned_commands}, of which by its policy {self.policy_commands}, safe "
+            f"{self.safe_commands}); malformed dropped "
             f"{self.malformed_dropped}"
         )
 
@@ -94,9 +97,11 @@ def run(
     rules: list[Rule] | None = None,
     seed: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    policy: bool = True,
 ) -> SimResult:
     """Run a scenario in process with fault rules (``rules`` plus the scenario's). The
-    result's ``faults`` attribute is a :class:`FaultReport`."""
+    result's ``faults`` attribute is a :class:`FaultReport`. ``policy`` False: the plant flies
+    the plan, never the policy, for a missing command (to compare)."""
     solver = solver or sc.solver.kind
     sc_rules, sc_seed = rules_of_scenario(sc)
     all_rules = list(rules or []) + sc_rules
@@ -120,7 +125,8 @@ def run(
         world.add(uid, spawn_pose(sc, i))
     pilots = {u: Pilot(sc, solver, predecessor_id=u - 1) for u in ids}
     _, loiter_mps = safe_mode_settings(sc)
-    hold = CommandHold(dt, COMMAND_TIMEOUT_S, loiter_mps)
+    hold = CommandHold(dt, COMMAND_TIMEOUT_S, loiter_mps, sc.vehicle,
+                       (sc.mpc.du_min, sc.mpc.du_max), use_policy=policy)  # fmt: skip
     drops = msg.DropCounter()
     inbox: dict[int, list[bytes]] = {u: [] for u in ids}  # measurements per UAV
     commands: list[bytes] = []  # at the plant
@@ -155,7 +161,7 @@ def run(
                     continue
                 tk = m.header.tick
                 c, s = msg.command_and_state(
-                    RUN_ID, m, out.v_mps, out.omega_radps, out.plan, int(out.mode)
+                    RUN_ID, m, out.v_mps, out.omega_radps, out.plan, int(out.mode), out.policy
                 )
                 agent_inj[u].on_publish(keys.command_key(RUN_ID, u), msg.encode(c), to_plant)
                 if u < n:
@@ -207,7 +213,7 @@ def run(
                 rejected += 1  # as the plant: never integrated
                 continue
             plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))
-            got[c.header.uav_id] = (c.v_mps, c.omega_radps, plan)
+            got[c.header.uav_id] = (c.v_mps, c.omega_radps, plan, msg.policy_of(c))
         commands.clear()
         held = set()
         cmds = np.zeros((n, 2))
@@ -217,7 +223,7 @@ def run(
             else:
                 held.add(u)
                 misses += 1
-                hold.missed(u)
+                hold.missed(u, world.states[i])
             cmds[i] = hold.command(u)
         world.step(k, cmds)
         log.plant(k, cmds, world)
@@ -234,6 +240,7 @@ def run(
         command_misses=misses,
         commands_rejected=rejected,
         planned_commands=hold.planned_commands,
+        policy_commands=hold.policy_commands,
         safe_commands=hold.safe_commands,
     )
     return res

@@ -396,20 +396,21 @@ def test_partition_of_the_leaders_state_enters_and_leaves_safe_mode(router):
 
 @pytest.mark.zenoh
 def test_20pc_command_drop_keeps_second_half_rms_bounded(router, fault_free):
-    """20 % of the commands to the plant lost: the plant flies the UAV's planned commands (sent
-    with each command), tells the agent what it applied (Measurement.command_held) so that its
-    observer and u(k-1) use it; a follower's plan uses the reference speeds it already holds.
-    With a plain zero-order hold this run diverges (errors of 30 to 600 m, measured). Bounded
-    within 3.5x of fault-free, not the issue's 2x: see README "Reliability"."""
+    """20 % of the commands to the plant lost: the plant flies the UAV's policy (sent with each
+    command: its controller's affine law around the plan, evaluated on the true pose), tells the
+    agent what it applied (Measurement.command_held) so that its observer and u(k-1) use it; a
+    follower's plan and policy use the references it already holds. With a plain zero-order
+    hold this run diverges (errors of 30 to 600 m, measured); with the plan alone it was 2.0 to
+    3.1x fault-free. Every UAV within the issue's 2x (measured 1.04 / 1.07 / 1.16x)."""
     summary, published, own = _faulty_run(router, "cmd20", ["drop:command:p=0.2"])
     dropped = _check_counts(published, own, 1)
     assert 180 < dropped < 300  # of the 3 x 400 commands
     assert summary["command_misses"] >= dropped  # the dropped ones, and any late on a busy machine
     rms = {u["id"]: u["rms_error_second_half_m"] for u in summary["uavs"]}
     print("fault-free", fault_free, "20% command drop", rms, "dropped", dropped)
-    # 3x in the deterministic in-process run (tests/test_simnet.py); here a loaded machine adds
-    # late commands to the dropped ones (measured 2.3 / 2.0 / 3.0-3.1x).
+    # A loaded machine adds late commands to the dropped ones; the policy covers those too.
     for uid in (1, 2, 3):
-        assert rms[uid] <= 3.5 * fault_free[uid], (uid, rms[uid], fault_free[uid])
+        assert rms[uid] <= 2.0 * fault_free[uid], (uid, rms[uid], fault_free[uid])
     assert summary["planned_commands"] > 0.8 * dropped  # the plan, not a hold, filled the gaps
+    assert summary["policy_commands"] > 0.8 * dropped  # and its policy, on the true pose
     assert summary["min_separation_m"] > 10.0

@@ -236,6 +236,34 @@ def test_telemetry_vectors_have_two_entries(name: str, length: int) -> None:
     _rejects(sm.Telemetry, _raw(msg), "invalid_value")
 
 
+def test_command_policy_round_trip() -> None:
+    """command_and_state encodes a policy; policy_of gives back the same arrays (floats exact)."""
+    import numpy as np
+
+    m = sm.example(sm.Measurement)
+    ref = np.array([1.5, -2.0, 0.3, 15.7, 0.0314])
+    e = np.array([0.02, -0.01, 0.004])
+    u_c = np.array([-0.05, 0.01])
+    gain = np.array([[-2.03, -0.024, -0.058], [0.006, -0.227, -4.705]])
+    cmd, _ = sm.command_and_state("r", m, 15.0, 0.03, [(15.1, 0.03)], 1, [(ref, e, u_c, gain)])
+    got = sm.decode(sm.Command, sm.encode(cmd))
+    [(r2, e2, u2, k2)] = sm.policy_of(got)
+    assert np.array_equal(r2, ref) and np.array_equal(e2, e)
+    assert np.array_equal(u2, u_c) and np.array_equal(k2, gain)
+    plain, _ = sm.command_and_state("r", m, 15.0, 0.03, [], 1)  # an agent without a policy
+    assert len(sm.policy_of(sm.decode(sm.Command, sm.encode(plain)))) == 0
+
+
+@pytest.mark.parametrize("name", ["policy_ref", "policy_e_pred", "policy_u_c", "policy_gain"])
+def test_command_policy_fields_must_agree_on_the_number_of_ticks(name: str) -> None:
+    msg = sm.example(sm.Command)
+    getattr(msg, name).append(1.0)
+    _rejects(sm.Command, _raw(msg), "invalid_value")
+    msg = sm.example(sm.Command)
+    msg.ClearField(name)
+    _rejects(sm.Command, _raw(msg), "invalid_value")
+
+
 def test_network_trace_shape_must_match() -> None:
     msg = sm.example(sm.NetworkTrace)
     msg.values.append(1.0)

@@ -8,6 +8,7 @@ from swarm.mpc import (
     MpcWeights,
     augmented_model,
     constraint_matrix,
+    first_move_gain,
     prediction_matrices,
     shift_row_multipliers,
 )
@@ -137,3 +138,33 @@ def test_qp_build_matches_the_independent_numpy_assembly():
         assert np.allclose(prob.q, q, rtol=1e-12, atol=1e-9)
         assert np.array_equal(prob.G, G) and np.allclose(prob.h, h)
         assert np.array_equal(prob.lb, lb) and np.array_equal(prob.ub, ub)
+
+
+def test_first_move_gain_by_hand():
+    # Np = Nc = 1, v_r = w_r = 0 (see above): du = -W^-1 b with W = 2.25 I and
+    # b = tau q (e1 + tau u1, e3 + tau u2): d du1/d e1 = -2.5/2.25, d du1/d u1 = -1.25/2.25.
+    k = first_move_gain(_weights(1, 1), 0.0, 0.0)
+    want = np.array([[-2.5, 0, 0, -1.25, 0], [0, 0, -2.5, 0, -1.25]]) / 2.25
+    assert np.allclose(k, want, atol=1e-12)
+
+
+def test_first_move_gain_matches_finite_differences_of_the_exact_qp():
+    """The gain is the sensitivity of the QP's first move (exact solver, constraints inactive,
+    slacks at zero) to e and u(k-1), at the paper's weights and a few reference speeds."""
+    w = _weights()
+    rng = np.random.default_rng(3)
+    for v_r, w_r in [(15.7, 2 * math.pi / 200), (10.0, -0.1), (20.0, 0.0)]:
+        prob = MpcProblem(w)
+        x0 = np.r_[rng.normal(scale=0.1, size=3), rng.normal(scale=0.05, size=2)]
+
+        def first_move(x, prob=prob, v_r=v_r, w_r=w_r):
+            prob.update(v_r, w_r, x[:3].copy(), x[3:].copy())
+            zeta = _solve_exact(prob)
+            assert np.all(zeta[-2:] < 1e-9)  # no slack: the unconstrained law holds
+            return zeta[:2]
+
+        h = 1e-4
+        fd = np.column_stack(
+            [(first_move(x0 + h * d) - first_move(x0 - h * d)) / (2 * h) for d in np.eye(5)]
+        )
+        assert np.allclose(fd, first_move_gain(w, v_r, w_r), atol=1e-6)

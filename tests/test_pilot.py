@@ -72,3 +72,28 @@ def test_preview_gives_the_reference_speeds_already_received(sc):
     assert pv.shape == (3, 2)
     assert np.allclose(pv[:, 1], [0.05, 0.06, 0.07])
     assert Pilot(sc).preview(7) is None  # the leader's trajectory needs none
+
+
+def test_the_policy_covers_the_ticks_whose_references_are_known(sc):
+    """The leader knows its trajectory: a policy for the next Nc - 1 ticks. A follower knows its
+    predecessor's broadcasts of k+1-D .. k: D ticks (fewer if one is missing)."""
+    n = sc.mpc.horizon_control - 1
+    lead = Pilot(sc)
+    out = lead.step(4, np.array(sc.fleet.initial_poses[0]))
+    assert len(out.policy) == n
+    for j, s in enumerate(out.policy, start=1):
+        assert np.array_equal(s.ref, lead.trajectory.at((4 + j) * DT))
+    gap = sc.formation.time_gap_ticks
+    f = Pilot(sc, predecessor_id=1)
+    for k in range(10):
+        f.on_state(k, _broadcast(k))
+    out = f.step(9, _broadcast(9 - gap)[:3] - np.array([0.5, 0.0, 0.0]))
+    assert len(out.policy) == min(gap, n)
+    assert [s.ref.tolist() for s in out.policy] == [
+        _broadcast(9 + j - gap).tolist() for j in range(1, min(gap, n) + 1)
+    ]
+    g = Pilot(sc, predecessor_id=1)
+    for k in (0, 1, 2, 3, 4, 5, 7, 8, 9):  # state 6 lost: it is the reference of tick 6 + D
+        g.on_state(k, _broadcast(k))
+    assert len(g.step(8, _broadcast(8 - gap)[:3]).policy) == 0  # tick 9's reference is lost
+    assert len(g.step(9, _broadcast(9 - gap)[:3]).policy) == min(gap, n)

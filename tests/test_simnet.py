@@ -117,16 +117,29 @@ def test_full_partition_of_a_uav_recovers_within_20_s(scenario, fault_free):
     assert np.all(late <= 2.0 * _window_rms(fault_free, 90.0, 200.0))
 
 
-def test_20_percent_command_loss_stays_bounded(scenario, fault_free):
-    """Every lost command is flown from the UAV's plan; the error stays bounded and the UAVs
-    apart (measured 0.14 / 0.25 / 0.32 m vs 0.06 / 0.11 / 0.11 fault-free: within 2.3x / 2.2x /
-    2.8x, not 2x: the README says why)."""
-    res = _run(scenario, "drop:command:p=0.2")
+@pytest.mark.parametrize("seed", range(5))
+def test_20_percent_command_loss_keeps_every_uav_within_twice_fault_free(
+    scenario, fault_free, seed
+):
+    """Every lost command is flown from the UAV's policy (its controller's affine law around
+    the plan, on the true pose: swarm.command_hold) or plan; every UAV within 2x fault-free
+    (measured 1.03-1.09x over seeds 0-4; with the plan alone 2.2-3.3x) and the UAVs apart."""
+    res = _run(scenario, f"drop:command:p=0.2,seed={seed}")
     f = res.faults
     assert f.command_misses == f.totals()["dropped"] > 200
     assert f.planned_commands >= 0.9 * f.command_misses
+    assert f.policy_commands >= 0.9 * f.command_misses
     assert res.summary.min_separation_m > 10.0
-    assert np.all(_rms2(res) <= 3.0 * _rms2(fault_free))
+    assert np.all(_rms2(res) <= 2.0 * _rms2(fault_free))
+
+
+def test_20_percent_command_loss_with_the_plan_alone_is_worse(scenario, fault_free):
+    """The comparison the policy is for: the plant flying the plan only (open loop over each
+    lost sample) is bounded but above 2x (measured 2.3 / 2.2 / 2.8x at the default seed)."""
+    res = simnet.run(scenario, rules=parse_rules(["drop:command:p=0.2"]), policy=False)
+    assert res.faults.policy_commands == 0
+    ratio = _rms2(res) / _rms2(fault_free)
+    assert np.all(ratio <= 3.0) and np.any(ratio > 2.0)
 
 
 def test_lost_measurements_are_bridged_by_the_plan_and_the_observer_model(scenario, fault_free):

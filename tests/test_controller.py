@@ -1,0 +1,95 @@
+"""One UAV's controller: the policy it sends with each command (issue 6)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm import config
+from swarm.controller import Controller
+from swarm.errors import discrete_error_model, tracking_error
+from swarm.mpc import first_move_gain
+
+OMEGA = 2 * math.pi / 200  # the paper's circle
+V_R = 500 * OMEGA
+
+
+@pytest.fixture(scope="module")
+def sc():
+    return config.load("paper-disturbed")
+
+
+def _ref(k: int, dt: float) -> np.ndarray:
+    t = k * dt
+    return np.array(
+        [500 * math.sin(OMEGA * t), 500 - 500 * math.cos(OMEGA * t), OMEGA * t, V_R, OMEGA]
+    )
+
+
+def _pose_for(ref: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """The pose whose tracking error from ``ref`` is e (eq 2 inverted)."""
+    th = ref[2] - e[2]
+    c, s = math.cos(th), math.sin(th)
+    return np.array([ref[0] - (c * e[0] - s * e[1]), ref[1] - (s * e[0] + c * e[1]), th])
+
+
+def _warm(sc, dt):
+    """A controller (exact QP solver) after two steps near the reference, the second off the
+    first's prediction (d_hat != 0), with the policy of the second for ticks 2..5."""
+    ctrl = Controller(sc, "exact")
+    ctrl.step(_pose_for(_ref(0, dt), np.array([0.3, -0.2, 0.02])), _ref(0, dt))
+    refs = np.array([_ref(j, dt) for j in range(2, 6)])
+    st = ctrl.step(_pose_for(_ref(1, dt), np.array([0.2, -0.1, 0.03])), _ref(1, dt), refs=refs)
+    assert np.all(np.abs(st.d_hat) > 1e-3)
+    return ctrl, st, refs
+
+
+def test_policy_gain_is_the_controllers_sensitivity_to_the_error(sc):
+    """Finite differences of a fresh controller's next step (MPC by the exact solver, and the
+    observer's d_hat = z + L e) around the policy's predicted error equal the policy's gain."""
+    dt = sc.scenario.dt_s
+    _, st, refs = _warm(sc, dt)
+    sample = st.policy[0]
+    assert np.array_equal(sample.ref, refs[0])
+
+    def next_u_c(e):
+        ctrl, _, _ = _warm(sc, dt)  # the same two steps, then e(2) = e
+        nxt = ctrl.step(_pose_for(refs[0], e), refs[0])
+        assert np.allclose(tracking_error(refs[0], _pose_for(refs[0], e)), e, atol=1e-12)
+        assert np.all(nxt.qp.x[-2:] < 1e-9)  # slacks at zero: constraints inactive
+        return nxt.u_c
+
+    h = 1e-5
+    fd = np.column_stack(
+        [(next_u_c(sample.e_pred + h * d) - next_u_c(sample.e_pred - h * d)) / (2 * h)
+         for d in np.eye(3)]
+    )  # fmt: skip
+    assert np.allclose(fd, sample.gain, atol=1e-5)
+    # The observer's share is -L (u_d = -d_hat, d_hat = z + L e, eq 27), the rest the MPC's.
+    mpc = first_move_gain(Controller(sc, "exact").weights, V_R, OMEGA)[:, :3]
+    assert np.allclose(fd - mpc, -np.asarray(sc.observer.gain), atol=1e-5)
+
+
+def test_policy_follows_the_plan_with_the_models_error_prediction(sc):
+    """Sample j: the plan's u(k+j) plus the held u_d, and e rolled forward by the model with
+    the input flown plus d_hat (the disturbance the controller compensates)."""
+    dt = sc.scenario.dt_s
+    _, st, refs = _warm(sc, dt)
+    assert len(st.policy) == sc.mpc.horizon_control - 1
+    steps = st.qp.x[: 2 * sc.mpc.horizon_control].reshape(-1, 2)
+    u_d = -st.d_hat  # K_d = -I (no saturation here)
+    assert np.allclose(st.u_c, st.u + u_d)
+    e, u, u_c, (v_r, w_r) = st.e, st.u, st.u_c, st.ref[3:5]
+    for j, s in enumerate(st.policy, start=1):
+        a, b = discrete_error_model(v_r, w_r, dt)
+        e = a @ e + b @ (u_c + st.d_hat)
+        u = u + steps[j]
+        u_c = u + u_d
+        v_r, w_r = refs[j - 1][3:5]
+        assert np.allclose(s.e_pred, e) and np.allclose(s.u_c, u_c)
+        assert np.array_equal(s.ref, refs[j - 1])
+
+
+def test_no_policy_without_known_references(sc):
+    st = Controller(sc, "exact").step(np.zeros(3), _ref(0, sc.scenario.dt_s))
+    assert st.policy == ()
