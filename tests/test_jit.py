@@ -166,3 +166,21 @@ def test_the_module_is_named_by_its_sources_and_looked_for_in_the_cache_dir(monk
         Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "dnn.py" else b"")
     )
     assert jit.module_name() != path.name.split(".")[0]  # an edited kernel: another module
+
+
+def test_only_swarm_jit_imports_numba():
+    # A kernel decorated with numba's own njit would load LLVM into every agent under AOT.
+    offenders = []
+    for d in ("swarm", "agents", "plant"):
+        for path in (ROOT / d).glob("*.py"):
+            if path.name == "jit.py":
+                continue
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom):
+                    names = [node.module or ""]
+                if any(n == "numba" or n.startswith("numba.") for n in names):
+                    offenders.append(f"{d}/{path.name}:{node.lineno}")
+    assert offenders == []
