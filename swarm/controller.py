@@ -171,13 +171,27 @@ class Controller:
         over its sample, then the plant flew our plan (``applied``: what it says it flew over
         the last one). The observer (eq 27-28) is run over the gap on the errors the model
         predicts from the inputs flown, and u(k-1) is the last input flown; holding d_hat over
-        the gap instead doubled the leader's error under 20 % measurement loss (measured)."""
+        the gap instead doubled the leader's error under 20 % measurement loss (measured). A gap
+        longer than the plan restarts the estimate instead (the inputs flown are unknown)."""
         if self._pending is None:
+            return
+        plan = self._last_plan
+        if gap > len(plan):
+            # Beyond the plan the plant flew a hold or its safe command: inputs this model
+            # cannot know, whose roll-out the observer would read as a huge disturbance.
+            # Restart the estimate (d_hat = 0 at the next step, as at the start; measured: a
+            # leader cut off for 10 s was back in 20 s, not 27 s with d_hat bang-banging) from
+            # the input last flown.
+            _, e, _, _, v_r, w_r = self._pending
+            self._pending = None
+            if applied is not None:
+                self.u_prev = np.array([v_r * math.cos(e[2]) - applied[0], w_r - applied[1]])
+            if self.observer is not None:
+                self.observer.z = None
             return
         d_hat, e, u_c, _, v_r, w_r = self._pending
         self._close_sample(None)
         dt = self.sc.scenario.dt_s
-        plan = self._last_plan
         for i in range(gap):
             a_bar, b_bar = discrete_error_model(v_r, w_r, dt)
             e = a_bar @ e + b_bar @ (u_c + d_hat)  # the model with the estimated disturbance

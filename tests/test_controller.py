@@ -93,3 +93,27 @@ def test_policy_follows_the_plan_with_the_models_error_prediction(sc):
 def test_no_policy_without_known_references(sc):
     st = Controller(sc, "exact").step(np.zeros(3), _ref(0, sc.scenario.dt_s))
     assert st.policy == ()
+
+
+def test_a_gap_longer_than_the_plan_restarts_the_disturbance_estimate(sc):
+    """Measurements lost for longer than the plan: the plant flew inputs the controller cannot
+    know, so d_hat restarts at 0 and u(k-1) is the input the plant says it flew last."""
+    dt = sc.scenario.dt_s
+    ctrl, st, _ = _warm(sc, dt)
+    gap = len(st.plan) + 1
+    k = 2 + gap
+    applied = (15.0, 0.02)
+    e_prev, ref_prev = st.e, st.ref
+    out = ctrl.step(_pose_for(_ref(k, dt), np.array([1.0, 2.0, 0.1])), _ref(k, dt),
+                    applied=applied, gap_ticks=gap)  # fmt: skip
+    np.testing.assert_array_equal(out.d_hat, np.zeros(2))
+    u_flown = [ref_prev[3] * math.cos(e_prev[2]) - applied[0], ref_prev[4] - applied[1]]
+    np.testing.assert_allclose(out.u - (out.qp.x[:2]), u_flown, atol=1e-12)
+
+
+def test_a_gap_within_the_plan_keeps_estimating(sc):
+    dt = sc.scenario.dt_s
+    ctrl, st, _ = _warm(sc, dt)
+    out = ctrl.step(_pose_for(_ref(4, dt), np.array([0.2, -0.1, 0.03])), _ref(4, dt),
+                    applied=tuple(st.plan[1]), gap_ticks=2)  # fmt: skip
+    assert np.all(np.abs(out.d_hat) > 1e-4)

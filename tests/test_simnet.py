@@ -148,9 +148,22 @@ def test_lost_measurements_are_bridged_by_the_plan_and_the_observer_model(scenar
     doubled the leader's error, measured)."""
     res = _run(scenario, "drop:uav/1/measurement:p=0.2")
     assert res.faults.command_misses == res.faults.totals()["dropped"]
-    rms, base = _rms2(res), _rms2(fault_free)
-    assert rms[0] <= 3.0 * base[0]
-    assert np.all(rms[1:] <= 2.0 * base[1:])
+    assert np.all(_rms2(res) <= 2.0 * _rms2(fault_free))  # measured 1.08 / 1.0 / 1.0x
+
+
+def test_a_leader_cut_off_from_its_measurements_orbits_and_recovers_within_20_s(
+    scenario, fault_free
+):
+    """The leader's measurements lost from 60 to 70 s: its agent cannot command, so the plant
+    flies its policy, its plan, then the safe command (an orbit); its followers follow it.
+    After the gap the controller restarts its disturbance estimate (rolling the model over
+    the unknown inputs flown drove d_hat to its clip for 27 s, measured) and every UAV is
+    back within 2x fault-free within 20 s; the UAVs keep apart (measured 13.5 m)."""
+    res = _run(scenario, "partition:uav/1/measurement:from_s=60,to_s=70")
+    assert res.faults.safe_commands == 1
+    assert res.summary.min_separation_m > 10.0
+    late = _window_rms(res, 90.0, 200.0)
+    assert np.all(late <= 2.0 * _window_rms(fault_free, 90.0, 200.0))
 
 
 def test_scenario_fault_table_routes_sim_run_through_the_network(scenario):
