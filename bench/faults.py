@@ -35,6 +35,7 @@ FAULTS = [
     ("delay:state:ms=600", None),
     ("partition:uav/2/state:from_s=60,to_s=70", 70.0),
     ("partition:uav=2:from_s=60,to_s=70", 70.0),
+    ("partition:uav/1/measurement:from_s=60,to_s=70", 70.0),
 ]
 
 
