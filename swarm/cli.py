@@ -184,6 +184,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--port", type=_count(0, 65535), default=0, help="router TCP port (0: pick a free one)"
     )
     p.add_argument(
+        "--mode",
+        choices=("auto", "peer", "client"),
+        default="auto",
+        help="Zenoh mode of every process: peer (direct links), client (all through the "
+        "router) or auto (default: peer below 20 agent processes, client from 20 on: the "
+        "full mesh costs CPU and memory; measured in README 'Measured performance')",
+    )
+    p.add_argument(
         "--timeout", type=_positive_float, default=600.0, help="give up after this many seconds"
     )
     _add_faults(p)

@@ -85,6 +85,9 @@ class Child:
         return "\n".join(lines[-n:])
 
 
+CLIENT_FROM_PROCESSES = 20  # agent processes from which `swarm up --mode auto` picks client
+
+
 def swarm_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "swarm.cli", *args]
 
@@ -124,6 +127,17 @@ class Launcher:
         elif line.startswith("SUMMARY "):
             self.summary = json.loads(line[len("SUMMARY ") :])
 
+    def zenoh_mode(self) -> str:
+        """--mode, with auto resolved: peer for fewer than CLIENT_FROM_PROCESSES agent
+        processes, client from there on (bench/distributed.py, one UAV per process: peer
+        4.2 / 15.7 / 44 ms per tick at N = 10 / 30 / 50, client 5.0 / 12.7 / 26 ms; 89 MB
+        per agent in a 50-peer mesh, 70 MB as clients)."""
+        mode = getattr(self.args, "mode", "auto") or "auto"
+        if mode != "auto":
+            return mode
+        processes = -(-self.sc.fleet.count // self.uavs_per_agent)
+        return "client" if processes >= CLIENT_FROM_PROCESSES else "peer"
+
     def spawn(self, name: str, argv: list[str], on_line=None) -> Child:
         child = Child(name, argv)
         child.start(self.log_dir, on_line)
@@ -142,6 +156,8 @@ class Launcher:
             self.run_id,
             "--listen",
             "tcp/127.0.0.1:0",
+            "--mode",
+            self.zenoh_mode(),
         ]
         faults = [x for f in a.faults for x in ("--fault", f)]
         sets = [x for o in self.overrides for x in ("--set", o)]

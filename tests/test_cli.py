@@ -90,3 +90,27 @@ def test_every_subcommand_has_help():
         with pytest.raises(SystemExit) as exc:
             parser.parse_args([cmd, "--help"])
         assert exc.value.code == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "mode"),
+    [
+        (["up", "paper"], "peer"),  # 3 agent processes
+        (["up", "paper", "--followers", "18"], "peer"),  # 19
+        (["up", "paper", "--followers", "19"], "client"),  # 20: the mesh costs more than a hop
+        (["up", "paper", "--followers", "49", "--uavs-per-agent", "25"], "peer"),  # 2 processes
+        (["up", "paper", "--followers", "49", "--mode", "peer"], "peer"),  # explicit wins
+        (["up", "paper", "--mode", "client"], "client"),
+    ],
+)
+def test_swarm_up_picks_the_zenoh_mode_by_process_count(argv, mode):
+    import shutil
+
+    from swarm.cli import parse_args
+    from swarm.launcher import Launcher
+
+    launcher = Launcher(parse_args(argv))
+    try:
+        assert launcher.zenoh_mode() == mode
+    finally:
+        shutil.rmtree(launcher.log_dir)
