@@ -87,11 +87,13 @@ def test_several_uavs_per_agent_process_reproduce_sim(router, tmp_path):
     assert np.abs(got["pose"] - ref.pose[: ref.scenario.ticks]).max() <= 1e-9
 
 
-def test_up_with_ten_followers_converges(tmp_path):
+@pytest.mark.parametrize("mode", ["auto", "client"])
+def test_up_with_ten_followers_converges(tmp_path, mode):
+    """Peer mode (auto picks it for 11 processes) and client mode (every message through the
+    router, the default from 20 processes on)."""
     out = tmp_path / "up.json"
-    proc = start(
-        "up", "paper", "--followers", "10", "--no-record", "--json", str(out), "--timeout", "240"
-    )
+    proc = start("up", "paper", "--followers", "10", "--no-record", "--json", str(out),
+                 "--timeout", "240", "--mode", mode)  # fmt: skip
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err[-3000:]
     summary = json.loads(out.read_text())
