@@ -51,6 +51,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
 
+from swarm import foxglove_poses as fp
 from swarm import messages as sm
 
 __all__ = [
@@ -414,13 +415,13 @@ class McapRecorder:
     def _write_poses(self, msg: Message, log_time_ns: int, publish_time_ns: int) -> None:
         if isinstance(msg, sm.Measurement) and msg.header.uav_id:
             uid, stamp = msg.header.uav_id, msg.header.stamp_ns
-            pose = sm.pose_in_frame(msg.x_m, msg.y_m, msg.theta_rad, stamp)
+            pose = fp.pose_in_frame(msg.x_m, msg.y_m, msg.theta_rad, stamp)
             self._write_one(pose_topic(uid), pose, log_time_ns, publish_time_ns)
-            tf = sm.frame_transform(msg.x_m, msg.y_m, msg.theta_rad, stamp, uid)
+            tf = fp.frame_transform(msg.x_m, msg.y_m, msg.theta_rad, stamp, uid)
             self._write_one(TF_TOPIC, tf, log_time_ns, publish_time_ns)
         elif isinstance(msg, sm.AgentState) and msg.header.uav_id:
             uid, stamp = msg.header.uav_id, msg.header.stamp_ns
-            pose = sm.pose_in_frame(msg.x_m, msg.y_m, msg.theta_rad, stamp)
+            pose = fp.pose_in_frame(msg.x_m, msg.y_m, msg.theta_rad, stamp)
             self._write_one(state_pose_topic(uid), pose, log_time_ns, publish_time_ns)
 
 

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from swarm.command_hold import CommandHold, PolicySample, policy_command
+from swarm.message_examples import example
 
 DT, TIMEOUT, LOITER = 0.5, 2.0, 5.0
 
@@ -131,7 +132,7 @@ def test_a_decoded_commands_policy_is_flown_as_sent():
     """The plant keeps the decoded Command's policy (swarm.messages.CommandPolicy, lazy)."""
     from swarm import messages as msg
 
-    m = msg.example(msg.Measurement)
+    m = example(msg.Measurement)
     cmd, _ = msg.command_and_state("r", m, 15.0, 0.1, [(15.1, 0.2)], 1, [_sample()])
     decoded = msg.decode(msg.Command, msg.encode(cmd))
     h = CommandHold(DT, TIMEOUT, LOITER, VEHICLE, DU)

@@ -12,6 +12,7 @@ import pytest
 from swarm import faults, keys
 from swarm import messages as msg
 from swarm.config import ConfigError
+from swarm.message_examples import example
 
 pytestmark = pytest.mark.faults
 
@@ -246,7 +247,7 @@ def test_published_counters_equal_the_injectors_own():
     sink = Sink()
     for k in range(300):
         inj.on_publish(*_state(k), sink)
-        inj.on_publish(keys.command_key(RUN, 2), msg.encode(msg.example(msg.Command)), sink)
+        inj.on_publish(keys.command_key(RUN, 2), msg.encode(example(msg.Command)), sink)
     inj.close()
     published = sink.on(keys.faults_key(RUN))
     assert len(published) > 1  # periodically and at close

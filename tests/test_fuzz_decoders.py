@@ -17,12 +17,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from swarm import messages as sm
+from swarm.message_examples import example
 
 pytestmark = pytest.mark.faults
 
 # Valid payloads to mutate: examples of every kind, plus variants with other sizes.
 # Seeds are protobuf bodies (wire payloads without their CRC trailer).
-_SEEDS: list[bytes] = [sm.encode(sm.example(cls))[:-6] for cls in sm.MESSAGE_CLASSES]
+_SEEDS: list[bytes] = [sm.encode(example(cls))[:-6] for cls in sm.MESSAGE_CLASSES]
 _SEEDS += [
     sm.encode(
         sm.new(sm.NetworkTrace, "fuzz", 1, 2, 5, n_iterations=4, n_states=3, values=[0.5] * 12)

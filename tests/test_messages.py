@@ -16,8 +16,10 @@ import pytest
 from google.protobuf import descriptor_pb2
 from google.protobuf.message import Message
 
+from swarm import foxglove_poses as fp
 from swarm import messages as sm
 from swarm.keys import Topic
+from swarm.message_examples import example
 from swarm.proto import swarm_pb2
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,7 +67,7 @@ def _raw(msg: Message) -> bytes:
 
 @pytest.mark.parametrize("cls", ALL, ids=ids)
 def test_round_trip_every_message(cls: type[Message]) -> None:
-    msg = sm.example(cls)
+    msg = example(cls)
     # every field of the example is set, so the round trip covers the whole message
     set_names = {f.name for f, _ in msg.ListFields()}
     assert set_names == {f.name for f in cls.DESCRIPTOR.fields}
@@ -145,7 +147,7 @@ def test_unparsable_bytes(cls: type[Message], payload: bytes) -> None:
 def test_every_single_bit_flip_is_caught_by_the_crc(cls: type[Message]) -> None:
     """CRC-32 detects every single-bit error (a closed-form property of the code): a corrupted
     payload never reaches the parser, even one that would still parse."""
-    payload = sm.encode(sm.example(cls))
+    payload = sm.encode(example(cls))
     assert payload[-6:-4] == sm.CRC_TAG
     for i in range(len(payload) * 8):
         data = bytearray(payload)
@@ -155,16 +157,16 @@ def test_every_single_bit_flip_is_caught_by_the_crc(cls: type[Message]) -> None:
 
 def test_crc_trailer_is_an_unknown_field_to_protobuf() -> None:
     """Standard protobuf parsers read a wire payload as the message (the trailer is skipped)."""
-    payload = sm.encode(sm.example(sm.Command))
+    payload = sm.encode(example(sm.Command))
     parsed = sm.Command.FromString(payload)
     parsed.DiscardUnknownFields()
-    assert parsed == sm.example(sm.Command)
-    assert payload[:-6] == sm.example(sm.Command).SerializeToString()
+    assert parsed == example(sm.Command)
+    assert payload[:-6] == example(sm.Command).SerializeToString()
 
 
 @pytest.mark.parametrize("cls", ALL, ids=ids)
 def test_missing_header(cls: type[Message]) -> None:
-    msg = sm.example(cls)
+    msg = example(cls)
     msg.ClearField("header")
     _rejects(cls, _raw(msg), "missing_header")
     _rejects(cls, sm.seal(b""), "missing_header")
@@ -177,9 +179,9 @@ def test_wrong_msg_type(cls: type[Message]) -> None:
     for other in ALL:
         if other is not cls:
             # Same field numbers would often parse: only the header's kind tells them apart.
-            err = _rejects(cls, sm.encode(sm.example(other)), "wrong_msg_type")
+            err = _rejects(cls, sm.encode(example(other)), "wrong_msg_type")
             assert sm.MsgType.Name(sm.msg_type_of(other)) in str(err)
-    msg = sm.example(cls)
+    msg = example(cls)
     msg.header.msg_type = 0
     _rejects(cls, _raw(msg), "wrong_msg_type")
     msg.header.msg_type = 999  # undefined number on an open enum
@@ -189,7 +191,7 @@ def test_wrong_msg_type(cls: type[Message]) -> None:
 @pytest.mark.parametrize("cls", ALL, ids=ids)
 @pytest.mark.parametrize("version", [0, 1, 3, 2**32 - 1])
 def test_unknown_schema_version(cls: type[Message], version: int) -> None:
-    msg = sm.example(cls)
+    msg = example(cls)
     msg.header.schema_version = version
     _rejects(cls, _raw(msg), "schema_version")
     with pytest.raises(sm.EncodeError):
@@ -199,11 +201,11 @@ def test_unknown_schema_version(cls: type[Message], version: int) -> None:
 @pytest.mark.parametrize("cls", ALL, ids=ids)
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 def test_non_finite_floats_anywhere(cls: type[Message], bad: float) -> None:
-    paths = _float_paths(sm.example(cls))
+    paths = _float_paths(example(cls))
     if cls not in (sm.JoinRequest, sm.Topology, sm.FaultCounters, sm.ScenarioInfo):  # no floats
         assert paths
     for path in paths:
-        msg = sm.example(cls)
+        msg = example(cls)
         _set_path(msg, path, bad)
         _rejects(cls, _raw(msg), "non_finite")
         with pytest.raises(sm.EncodeError) as info:
@@ -222,7 +224,7 @@ def test_non_finite_floats_anywhere(cls: type[Message], bad: float) -> None:
     ],
 )
 def test_undefined_enum_value(cls: type[Message], field: str) -> None:
-    msg = sm.example(cls)
+    msg = example(cls)
     setattr(msg, field, 77)
     _rejects(cls, _raw(msg), "invalid_enum")
 
@@ -230,7 +232,7 @@ def test_undefined_enum_value(cls: type[Message], field: str) -> None:
 @pytest.mark.parametrize("name", ["u", "u_c", "d_hat"])
 @pytest.mark.parametrize("length", [0, 1, 3])
 def test_telemetry_vectors_have_two_entries(name: str, length: int) -> None:
-    msg = sm.example(sm.Telemetry)
+    msg = example(sm.Telemetry)
     msg.ClearField(name)
     getattr(msg, name).extend([0.5] * length)
     _rejects(sm.Telemetry, _raw(msg), "invalid_value")
@@ -240,7 +242,7 @@ def test_command_policy_round_trip() -> None:
     """command_and_state encodes a policy; policy_of gives back the same arrays (floats exact)."""
     import numpy as np
 
-    m = sm.example(sm.Measurement)
+    m = example(sm.Measurement)
     ref = np.array([1.5, -2.0, 0.3, 15.7, 0.0314])
     e = np.array([0.02, -0.01, 0.004])
     u_c = np.array([-0.05, 0.01])
@@ -256,19 +258,19 @@ def test_command_policy_round_trip() -> None:
 
 @pytest.mark.parametrize("name", ["policy_ref", "policy_e_pred", "policy_u_c", "policy_gain"])
 def test_command_policy_fields_must_agree_on_the_number_of_ticks(name: str) -> None:
-    msg = sm.example(sm.Command)
+    msg = example(sm.Command)
     getattr(msg, name).append(1.0)
     _rejects(sm.Command, _raw(msg), "invalid_value")
-    msg = sm.example(sm.Command)
+    msg = example(sm.Command)
     msg.ClearField(name)
     _rejects(sm.Command, _raw(msg), "invalid_value")
 
 
 def test_network_trace_shape_must_match() -> None:
-    msg = sm.example(sm.NetworkTrace)
+    msg = example(sm.NetworkTrace)
     msg.values.append(1.0)
     _rejects(sm.NetworkTrace, _raw(msg), "invalid_value")
-    msg = sm.example(sm.NetworkTrace)
+    msg = example(sm.NetworkTrace)
     msg.n_states += 1
     _rejects(sm.NetworkTrace, _raw(msg), "invalid_value")
     empty = sm.new(sm.NetworkTrace, "r", 0, 0, 1)
@@ -277,24 +279,24 @@ def test_network_trace_shape_must_match() -> None:
 
 @pytest.mark.parametrize("cls", sorted(sm.UAV_MESSAGE_CLASSES, key=lambda c: c.__name__))
 def test_per_uav_messages_need_a_uav_id(cls: type[Message]) -> None:
-    msg = sm.example(cls)
+    msg = example(cls)
     msg.header.uav_id = 0
     _rejects(cls, _raw(msg), "invalid_value")
 
 
 def test_run_id_check() -> None:
-    payload = sm.encode(sm.example(sm.Command, run_id="run-a"))
+    payload = sm.encode(example(sm.Command, run_id="run-a"))
     assert sm.decode(sm.Command, payload, run_id="run-a").header.run_id == "run-a"
     _rejects(sm.Command, payload, "run_id", run_id="run-b")
 
 
 def test_unknown_fields_are_tolerated() -> None:
     """A newer sender within schema version 1 may add fields: receivers ignore them."""
-    body = sm.example(sm.Command).SerializeToString() + b"\xa8\x06\x01"  # field 101, varint 1
+    body = example(sm.Command).SerializeToString() + b"\xa8\x06\x01"  # field 101, varint 1
     back = sm.decode(sm.Command, sm.seal(body))
     assert back.SerializeToString() == body  # kept, so a relay forwards them unchanged
     back.DiscardUnknownFields()
-    assert back == sm.example(sm.Command)
+    assert back == example(sm.Command)
 
 
 def test_programming_errors_are_type_errors() -> None:
@@ -307,7 +309,7 @@ def test_programming_errors_are_type_errors() -> None:
 
 
 def test_encode_without_check_sends_anything() -> None:
-    msg = sm.example(sm.Command)
+    msg = example(sm.Command)
     msg.v_mps = math.nan
     payload = sm.encode(msg, check=False)
     _rejects(sm.Command, payload, "non_finite")
@@ -350,9 +352,9 @@ def test_drop_counter_is_thread_safe() -> None:
 def test_try_decode_logs_once_per_kind(caplog: pytest.LogCaptureFixture) -> None:
     drops = sm.DropCounter()
     log = logging.getLogger("test.try_decode")
-    good = sm.encode(sm.example(sm.Command))
+    good = sm.encode(example(sm.Command))
     with caplog.at_level(logging.WARNING, logger="test.try_decode"):
-        assert sm.try_decode(sm.Command, good, drops, log=log) == sm.example(sm.Command)
+        assert sm.try_decode(sm.Command, good, drops, log=log) == example(sm.Command)
         for _ in range(3):
             assert sm.try_decode(sm.Command, b"\xff", drops, log=log) is None
         assert sm.try_decode(sm.Measurement, good, drops, log=log) is None
@@ -365,7 +367,7 @@ def test_try_decode_logs_once_per_kind(caplog: pytest.LogCaptureFixture) -> None
 
 @pytest.mark.parametrize("theta", [0.0, 0.5, -1.0, math.pi, 3 * math.pi / 2])
 def test_yaw_to_quaternion(theta: float) -> None:
-    qx, qy, qz, qw = sm.yaw_to_quaternion(theta)
+    qx, qy, qz, qw = fp.yaw_to_quaternion(theta)
     assert qx == qy == 0.0
     assert math.isclose(qz * qz + qw * qw, 1.0)
     # yaw recovered from the quaternion (z-rotation): atan2(2 w z, 1 - 2 z^2)
@@ -375,23 +377,23 @@ def test_yaw_to_quaternion(theta: float) -> None:
 
 def test_pose_in_frame_and_frame_transform() -> None:
     stamp = 1_700_000_000_123_456_789
-    pose = sm.pose_in_frame(1.5, -2.0, 0.25, stamp)
+    pose = fp.pose_in_frame(1.5, -2.0, 0.25, stamp)
     assert pose.DESCRIPTOR.full_name == "foxglove.PoseInFrame"
     assert pose.frame_id == "world"
     assert pose.timestamp.ToNanoseconds() == stamp
     assert (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z) == (1.5, -2.0, 0.0)
     assert math.isclose(pose.pose.orientation.z, math.sin(0.125))
     assert math.isclose(pose.pose.orientation.w, math.cos(0.125))
-    assert sm.pose_in_frame(0, 0, 0, 5, frame_id="map").frame_id == "map"
+    assert fp.pose_in_frame(0, 0, 0, 5, frame_id="map").frame_id == "map"
 
-    tf = sm.frame_transform(1.5, -2.0, 0.25, stamp, 7)
+    tf = fp.frame_transform(1.5, -2.0, 0.25, stamp, 7)
     assert tf.DESCRIPTOR.full_name == "foxglove.FrameTransform"
     assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "uav7")
     assert tf.timestamp.ToNanoseconds() == stamp
     assert (tf.translation.x, tf.translation.y, tf.translation.z) == (1.5, -2.0, 0.0)
     assert math.isclose(tf.rotation.z, math.sin(0.125))
     assert math.isclose(tf.rotation.w, math.cos(0.125))
-    assert sm.uav_frame_id(3) == "uav3"
+    assert fp.uav_frame_id(3) == "uav3"
 
 
 # --- generated code -----------------------------------------------------------------------------
@@ -467,7 +469,7 @@ def test_schema_version_constant_matches_proto_comment() -> None:
 
 def test_peek_header_and_class_of() -> None:
     for cls in ALL:
-        header = sm.peek_header(sm.encode(sm.example(cls)))
+        header = sm.peek_header(sm.encode(example(cls)))
         assert sm.class_of(header.msg_type) is cls
     assert sm.class_of(0) is None and sm.class_of(999) is None
     with pytest.raises(sm.DecodeError) as info:

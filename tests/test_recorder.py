@@ -10,6 +10,7 @@ import pytest
 from conftest import start, stop
 
 from swarm import messages as msg
+from swarm.message_examples import example
 from swarm.recording import pose_topic, read_metadata, topic_counts
 from swarm.sim_outputs import load_recording, recompute_summary
 
@@ -144,7 +145,7 @@ def _publish(router: str, run: str, plan, ticks: int, hz: float) -> float:
         t0 = time.monotonic()
         for k in range(ticks):
             for key, cls, u in plan:
-                bus.put(key, msg.encode(msg.example(cls, run_id=run, tick=k, uav_id=u or 1)))
+                bus.put(key, msg.encode(example(cls, run_id=run, tick=k, uav_id=u or 1)))
             time.sleep(max(0.0, t0 + (k + 1) / hz - time.monotonic()))
         late = time.monotonic() - t0 - ticks / hz
         time.sleep(1.0)

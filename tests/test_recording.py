@@ -19,7 +19,9 @@ from typing import Any
 import pytest
 from mcap.reader import make_reader
 
+from swarm import foxglove_poses as fp
 from swarm import messages as sm
+from swarm.message_examples import example
 from swarm.recording import (
     METADATA_NAME,
     TF_TOPIC,
@@ -57,8 +59,8 @@ def _write_run(rec: McapRecorder, ticks: int, uavs: tuple[int, ...] = (1, 2, 3))
         rec.write(topic, msg, log_ns)
         written.append((topic, log_ns, msg))
 
-    put("/plant/topology", sm.example(sm.Topology, run_id=RUN), T0)
-    put("/faults", sm.example(sm.FaultCounters, run_id=RUN), T0)
+    put("/plant/topology", example(sm.Topology, run_id=RUN), T0)
+    put("/faults", example(sm.FaultCounters, run_id=RUN), T0)
     for k in range(ticks):
         t = T0 + k * 50_000_000
         stamp = k * 50_000_000
@@ -67,15 +69,15 @@ def _write_run(rec: McapRecorder, ticks: int, uavs: tuple[int, ...] = (1, 2, 3))
             m = sm.new(sm.Measurement, RUN, k, stamp, u, x_m=x, y_m=y, theta_rad=th)
             m.sim_time_s = k * 0.05
             put(f"/uav/{u}/measurement", m, t)
-            s = sm.example(sm.AgentState, run_id=RUN, tick=k, uav_id=u)
+            s = example(sm.AgentState, run_id=RUN, tick=k, uav_id=u)
             s.x_m, s.y_m, s.theta_rad = x + 0.01, y - 0.01, th
             put(f"/uav/{u}/state", s, t + 1)
-            put(f"/uav/{u}/command", sm.example(sm.Command, run_id=RUN, tick=k, uav_id=u), t + 2)
-            tel = sm.example(sm.Telemetry, run_id=RUN, tick=k, uav_id=u)
+            put(f"/uav/{u}/command", example(sm.Command, run_id=RUN, tick=k, uav_id=u), t + 2)
+            tel = example(sm.Telemetry, run_id=RUN, tick=k, uav_id=u)
             put(f"/uav/{u}/telemetry", tel, t + 3)
-            put(f"/uav/{u}/trace", sm.example(sm.NetworkTrace, run_id=RUN, tick=k, uav_id=u), t + 4)
-        put("/plant/state", sm.example(sm.PlantState, run_id=RUN, tick=k), t + 5)
-    put("/plant/summary", sm.example(sm.RunSummary, run_id=RUN), T0 + ticks * 50_000_000)
+            put(f"/uav/{u}/trace", example(sm.NetworkTrace, run_id=RUN, tick=k, uav_id=u), t + 4)
+        put("/plant/state", example(sm.PlantState, run_id=RUN, tick=k), t + 5)
+    put("/plant/summary", example(sm.RunSummary, run_id=RUN), T0 + ticks * 50_000_000)
     return written
 
 
@@ -154,7 +156,7 @@ def test_publish_time_defaults_to_the_header_stamp(tmp_path: Path) -> None:
     with McapRecorder(path, metadata={}, derive_poses=False) as rec:
         rec.write("/a", sm.new(sm.Command, RUN, 1, 12345, 1), 99)
         rec.write("/a", sm.new(sm.Command, RUN, 1, 12345, 1), 99, publish_time_ns=7)
-        rec.write("/b", sm.pose_in_frame(0, 0, 0, 5), 100)
+        rec.write("/b", fp.pose_in_frame(0, 0, 0, 5), 100)
     with open(path, "rb") as f:
         times = [
             (c.topic, m.log_time, m.publish_time) for _, c, m in make_reader(f).iter_messages()
@@ -165,13 +167,13 @@ def test_publish_time_defaults_to_the_header_stamp(tmp_path: Path) -> None:
 def test_misuse_is_rejected(tmp_path: Path) -> None:
     path = tmp_path / "misuse.mcap"
     with McapRecorder(path, metadata={}) as rec:
-        rec.write("/uav/1/command", sm.example(sm.Command), T0)
+        rec.write("/uav/1/command", example(sm.Command), T0)
         with pytest.raises(ValueError, match=r"carries swarm\.Command"):
-            rec.write("/uav/1/command", sm.example(sm.Telemetry), T0)
+            rec.write("/uav/1/command", example(sm.Telemetry), T0)
         with pytest.raises(ValueError, match="log_time_ns"):
-            rec.write("/uav/1/command", sm.example(sm.Command), -1)
+            rec.write("/uav/1/command", example(sm.Command), -1)
     with pytest.raises(RecorderClosedError):
-        rec.write("/uav/1/command", sm.example(sm.Command), T0)
+        rec.write("/uav/1/command", example(sm.Command), T0)
     rec.close()  # idempotent
     with pytest.raises(ValueError):
         McapRecorder(tmp_path / "x.mcap", metadata={}, chunk_size=0)
@@ -213,7 +215,7 @@ def test_open_file_is_readable_up_to_the_last_flushed_chunk(tmp_path: Path) -> N
     path = tmp_path / "open.mcap"
     with McapRecorder(path, metadata={"seed": "1"}, chunk_size=2048, flush_interval_s=None) as rec:
         for k in range(200):
-            rec.write("/uav/1/command", sm.example(sm.Command, tick=k), T0 + k)
+            rec.write("/uav/1/command", example(sm.Command, tick=k), T0 + k)
             if k % 37 == 0:
                 # what a reader sees while the writer runs: exactly the complete chunks
                 st = rec.stats
@@ -227,11 +229,11 @@ def test_flush_interval_bounds_the_age_of_unwritten_data(tmp_path: Path) -> None
     path = tmp_path / "interval.mcap"
     with McapRecorder(path, metadata={}, flush_interval_s=0.0) as rec:
         for k in range(5):
-            rec.write("/uav/1/command", sm.example(sm.Command, tick=k), T0 + k)
+            rec.write("/uav/1/command", example(sm.Command, tick=k), T0 + k)
             assert rec.stats.flushed_messages == k + 1  # every write went to disk at once
         assert rec.stats.chunks == 5
     with McapRecorder(path, metadata={}, flush_interval_s=3600.0) as rec:
-        rec.write("/uav/1/command", sm.example(sm.Command), T0)
+        rec.write("/uav/1/command", example(sm.Command), T0)
         rec.maybe_flush()
         assert rec.stats.flushed_messages == 0
         rec.flush()
@@ -278,7 +280,7 @@ def test_truncated_files_read_a_prefix_and_recover(tmp_path: Path) -> None:
 def test_recover_refuses_to_overwrite_its_source(tmp_path: Path) -> None:
     path = tmp_path / "a.mcap"
     with McapRecorder(path, metadata={}) as rec:
-        rec.write("/x", sm.example(sm.Command), T0)
+        rec.write("/x", example(sm.Command), T0)
     with pytest.raises(ValueError):
         recover(path, path)
 
@@ -399,7 +401,7 @@ def test_signal_inside_write_is_deferred_until_the_write_is_complete(tmp_path: P
 
         rec._writer.add_message = add_message  # type: ignore[method-assign]
         with pytest.raises(SystemExit) as info:
-            rec.write("/uav/1/measurement", sm.example(sm.Measurement, uav_id=1), T0)
+            rec.write("/uav/1/measurement", example(sm.Measurement, uav_id=1), T0)
         assert info.value.code == 128 + signal.SIGUSR1
         assert rec.closed and len(calls) == 3  # measurement + pose + tf all written first
         assert topic_counts(path) == {"/uav/1/measurement": 1, pose_topic(1): 1, TF_TOPIC: 1}
@@ -414,7 +416,7 @@ def test_signal_outside_write_closes_and_chains_the_previous_handler(tmp_path: P
     previous = signal.signal(signal.SIGUSR2, lambda signum, frame: seen.append(signum))
     try:
         rec = McapRecorder(tmp_path / "chain.mcap", metadata={})
-        rec.write("/x", sm.example(sm.Command), T0)
+        rec.write("/x", example(sm.Command), T0)
         restore = install_signal_handlers(rec, signals=(signal.SIGUSR2,))
         try:
             signal.raise_signal(signal.SIGUSR2)
@@ -526,7 +528,7 @@ def test_rerun_reads_a_recovered_recording(tmp_path: Path) -> None:
     with McapRecorder(mcap, metadata={}, chunk_size=4096, flush_interval_s=None) as rec:
         _write_run(rec, ticks=10, uavs=(1, 2))
         rec.flush()
-        rec.write("/uav/1/measurement", sm.example(sm.Measurement, uav_id=1), T0)  # not flushed
+        rec.write("/uav/1/measurement", example(sm.Measurement, uav_id=1), T0)  # not flushed
         # the file as a SIGKILL would leave it, plus the start of a chunk record being written
         crashed = mcap.read_bytes() + b"\x06" + (5000).to_bytes(8, "little") + b"\x00" * 100
     cut = tmp_path / "cut.mcap"
