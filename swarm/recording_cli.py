@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from swarm.recording import recover
+from swarm.recording_read import recover
 
 __all__ = ["default_output", "recover_main"]
 

@@ -37,7 +37,8 @@ from swarm import keys
 from swarm import messages as msg
 from swarm.faults import parse_rule
 from swarm.metrics import RunSummary, UavMetrics, min_separation, uav_metrics
-from swarm.recording import METADATA_NAME, McapRecorder, read_messages, read_metadata
+from swarm.recording import METADATA_NAME, McapRecorder
+from swarm.recording_read import read_messages, read_metadata
 
 __all__ = [
     "Recording",

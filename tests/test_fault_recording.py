@@ -25,7 +25,7 @@ from conftest import start, stop
 from swarm import faults
 from swarm import messages as msg
 from swarm.launcher import free_port
-from swarm.recording import read_messages
+from swarm.recording_read import read_messages
 
 pytestmark = [pytest.mark.faults, pytest.mark.zenoh]
 

@@ -11,7 +11,8 @@ from conftest import start, stop
 
 from swarm import messages as msg
 from swarm.message_examples import example
-from swarm.recording import pose_topic, read_metadata, topic_counts
+from swarm.recording import pose_topic
+from swarm.recording_read import read_metadata, topic_counts
 from swarm.sim_outputs import load_recording, recompute_summary
 
 pytestmark = pytest.mark.zenoh

@@ -29,12 +29,9 @@ from swarm.recording import (
     RecorderClosedError,
     install_signal_handlers,
     pose_topic,
-    read_messages,
-    read_metadata,
-    recover,
     state_pose_topic,
-    topic_counts,
 )
+from swarm.recording_read import read_messages, read_metadata, recover, topic_counts
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_700_000_000_000_000_000  # log times: unix ns

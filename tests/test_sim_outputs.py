@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from swarm import config, sim
-from swarm.recording import read_metadata, topic_counts
+from swarm.recording_read import read_metadata, topic_counts
 from swarm.sim_outputs import load_recording, recompute_summary, write_outputs
 
 

@@ -175,7 +175,7 @@ def test_scenario_fault_table_routes_sim_run_through_the_network(scenario):
 
 
 def test_faulted_sim_recording_holds_each_injectors_counts(scenario, tmp_path):
-    from swarm.recording import read_messages
+    from swarm.recording_read import read_messages
     from swarm.sim_outputs import write_mcap
 
     res = _run(scenario, "drop:command:p=0.2", "partition:uav/2/state:from_s=60,to_s=70")
