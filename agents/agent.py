@@ -142,22 +142,23 @@ class Agent:
             return
         u, stamp = self.uav_id, m.header.stamp_ns
         # The command first: the plant waits for it; the state is for the follower's next
-        # ticks (D >= 1), the telemetry for the recorder.
+        # ticks (D >= 1). The telemetry rides in the command: on a topic of its own it cost the
+        # lockstep tick 0.2 ms at N = 3 and doubled its p99 (measured, bench/distributed.py).
         cmd, state = msg.command_and_state(
             self.run_id, m, out.v_mps, out.omega_radps, out.plan, int(out.mode), out.policy
         )
         # The hot path is not validated at the sender (27 % of a tick's Python, measured):
         # receivers validate everything, and the plant rejects a bad command.
+        if out.step is not None:
+            self._telemetry(cmd.telemetry, k, stamp, out.step, int(out.mode), out.stale_ticks)
         self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd, check=False))
         self.bus.put(keys.state_key(self.run_id, u), msg.encode(state, check=False))
-        if out.step is not None:
-            self._telemetry(k, stamp, out.step, int(out.mode), out.stale_ticks)
-            if k == self.sc.solver.trace_tick:
-                # Kept for the end of the run: running the plain network (hundreds of
-                # iterations) now would delay the next ticks.
-                p = self.pilot.ctrl.problem
-                qp = (p.P.copy(), p.q.copy(), p.G, p.h.copy(), p.lb, p.ub)
-                self._trace_qp = (k, stamp, qp)
+        if out.step is not None and k == self.sc.solver.trace_tick:
+            # Kept for the end of the run: running the plain network (hundreds of
+            # iterations) now would delay the next ticks.
+            p = self.pilot.ctrl.problem
+            qp = (p.P.copy(), p.q.copy(), p.G, p.h.copy(), p.lb, p.ub)
+            self._trace_qp = (k, stamp, qp)
 
     def _trace(self) -> None:
         """The paper network's state trajectory on the trace tick's QP (Fig 9), published at
@@ -175,15 +176,17 @@ class Agent:
         t.values.extend(traj.ravel().tolist())
         self.bus.put(keys.trace_key(self.run_id, self.uav_id), msg.encode(t))
 
-    def _telemetry(self, k, stamp, step, mode, stale) -> None:
+    def _telemetry(self, t, k: int, stamp: int, step, mode: int, stale: int) -> None:
+        """Fill ``t`` (the command's Telemetry field) from a controller step."""
         qp = step.qp
-        t = msg.new(
-            msg.Telemetry, self.run_id, k, stamp, self.uav_id,
-            solver_status=STATUS_CODES.get(qp.status.value, pb.SOLVER_STATUS_NUMERICAL_ERROR),
-            solver_iterations=int(qp.iterations), solver_residual=float(qp.residual),
-            solve_time_ns=int(qp.solve_time_s * 1e9), step_time_ns=int(step.step_time_s * 1e9),
-            mode=mode, staleness_ticks=int(stale), messages_dropped_malformed=self.drops.total,
-        )  # fmt: skip
+        h = t.header
+        h.schema_version, h.msg_type = msg.SCHEMA_VERSION, msg.msg_type_of(msg.Telemetry)
+        h.run_id, h.tick, h.stamp_ns, h.uav_id = self.run_id, k, stamp, self.uav_id
+        t.solver_status = STATUS_CODES.get(qp.status.value, pb.SOLVER_STATUS_NUMERICAL_ERROR)
+        t.solver_iterations, t.solver_residual = int(qp.iterations), float(qp.residual)
+        t.solve_time_ns, t.step_time_ns = int(qp.solve_time_s * 1e9), int(step.step_time_s * 1e9)
+        t.mode, t.staleness_ticks = mode, int(stale)
+        t.messages_dropped_malformed = self.drops.total
         r = step.ref
         t.reference.x_m, t.reference.y_m, t.reference.theta_rad = r[0], r[1], r[2]
         t.reference.v_mps, t.reference.omega_radps = r[3], r[4]
@@ -191,7 +194,6 @@ class Agent:
         t.u.extend(step.u.tolist())
         t.u_c.extend(step.u_c.tolist())
         t.d_hat.extend((-step.d_hat).tolist())  # as a physical (v, omega) disturbance
-        self.bus.put(keys.telemetry_key(self.run_id, self.uav_id), msg.encode(t, check=False))
 
     def handle(self, item) -> None:
         tag, _key, payload = item
@@ -239,9 +241,7 @@ def warm_up(solver: str | None) -> None:
 def _wire(bus: Bus, run_id: str, agent: Agent, role: str) -> None:
     """Publishers, the measurement subscription and the liveliness token of one UAV."""
     u = agent.uav_id
-    bus.declare(
-        keys.state_key(run_id, u), keys.command_key(run_id, u), keys.telemetry_key(run_id, u)
-    )
+    bus.declare(keys.state_key(run_id, u), keys.command_key(run_id, u))
     bus.subscribe_queue(keys.measurement_key(run_id, u), agent.inbox, "measurement")
     bus.token(keys.alive_uav_key(run_id, u))
     print(

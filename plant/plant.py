@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -84,7 +85,8 @@ class Plant:
         self.gone_since: dict[int, float] = {}
         self.pending_add: list[tuple[int, np.ndarray]] = []
         self.logs: dict[int, UavLog] = {}
-        self._telemetry: list[bytes] = []  # raw payloads, decoded for the summary
+        # (uav, tick) -> the Telemetry its command carried, for the summary (a duplicate once)
+        self._telemetry: dict[tuple[int, int], Any] = {}
         self.command_misses = 0
         self.commands_rejected = 0
         self.departures: list[int] = []
@@ -329,7 +331,7 @@ class Plant:
             self._publish_truth(k, ids, missed)
             if self.progress and (k % 10 == 9 or k + 1 == self.sc.ticks):
                 print(f"PROGRESS {k + 1} {self.sc.ticks}", flush=True)
-        # Late telemetry of the last tick.
+        # Late commands of the last tick (for their telemetry).
         self._drain_inbox(0.3)
         self.wall_time_s = time.perf_counter() - t_wall
         summary = self.summary()
@@ -375,6 +377,8 @@ class Plant:
             if c is None:
                 return
             u, tk = c.header.uav_id, c.header.tick
+            if c.HasField("telemetry") and u in self.world.uav_ids:
+                self._telemetry[(u, tk)] = c.telemetry  # a late command's too
             if u not in self.world.uav_ids or tk != k:
                 return  # late (already held) or not flying: not an error
             # Commands outside the physical envelope are rejected, never integrated; NaN/inf
@@ -391,17 +395,12 @@ class Plant:
                 return
             plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))  # equal (decode)
             got[u] = (c.v_mps, c.omega_radps, plan, msg.policy_of(c))  # decoded if needed
-        elif tag == "telemetry":
-            # Kept raw, decoded for the summary: decoding here delays the tick (measured 21 us
-            # per UAV and tick in the command-collecting loop).
-            self._telemetry.append(payload)
 
-    def _decode_telemetry(self) -> None:
-        raw, self._telemetry = self._telemetry, []
-        for payload in raw:
-            t = msg.try_decode(msg.Telemetry, payload, self.drops, run_id=self.run_id, log=log)
-            if t is None:
-                continue
+    def _log_telemetry(self) -> None:
+        """The telemetry of the commands received (a lost command's is lost with it), in tick
+        order, into the per-UAV logs of the summary."""
+        kept, self._telemetry = self._telemetry, {}
+        for _, t in sorted(kept.items()):
             lg = self.logs.setdefault(t.header.uav_id, UavLog())
             lg.ticks.append(t.header.tick)
             lg.err_xy.append((t.error.xe_m, t.error.ye_m))
@@ -429,7 +428,7 @@ class Plant:
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> RunSummary:
-        self._decode_telemetry()
+        self._log_telemetry()
         sc = self.sc
         u_min, u_max = np.asarray(sc.mpc.u_min), np.asarray(sc.mpc.u_max)
         uavs = []
@@ -545,9 +544,6 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         bus.token(keys.alive_plant_key(run_id))
         bus.subscribe_queue(
             keys.uav_topic_wildcard(run_id, keys.Topic.COMMAND), plant.inbox, "command"
-        )
-        bus.subscribe_queue(
-            keys.uav_topic_wildcard(run_id, keys.Topic.TELEMETRY), plant.inbox, "telemetry"
         )
         bus.queryable(keys.join_key(run_id), plant.on_join)
         bus.watch_liveliness(keys.alive_wildcard(run_id), plant.on_liveliness)

@@ -3,9 +3,11 @@
 Layout (every key is scoped by the run id, so concurrent runs never see each other):
 
     swarm/<run>/uav/<id>/measurement    plant -> agent: measured pose           (Measurement)
-    swarm/<run>/uav/<id>/command        agent -> plant: command for a tick      (Command)
+    swarm/<run>/uav/<id>/command        agent -> plant: command for a tick      (Command,
+                                        with its policy, plan and Telemetry)
     swarm/<run>/uav/<id>/state          agent -> follower: broadcast state      (AgentState)
-    swarm/<run>/uav/<id>/telemetry      agent -> recorder                       (Telemetry)
+    swarm/<run>/uav/<id>/telemetry      Telemetry; the agents send theirs in the command, the
+                                        recordings keep it on this channel
     swarm/<run>/uav/<id>/trace          agent -> recorder: network trajectory   (NetworkTrace)
     swarm/<run>/plant/state             plant truth, all UAVs                   (PlantState)
     swarm/<run>/plant/join              plant queryable: JoinRequest -> JoinReply

@@ -177,4 +177,7 @@ def example(cls: type[M], *, run_id: str = "example", tick: int = 7, uav_id: int
         },
         ScenarioInfo: {"name": "paper", "scenario_toml": "[scenario]\nname = 'paper'\n", "seed": 7},
     }
-    return new(cls, run_id, tick, stamp_ns, uid, **fields[cls])
+    m = new(cls, run_id, tick, stamp_ns, uid, **fields[cls])
+    if cls is Command:  # the telemetry it carries, of the same run, tick and UAV
+        m.telemetry.CopyFrom(example(Telemetry, run_id=run_id, tick=tick, uav_id=uav_id))
+    return m

@@ -376,6 +376,16 @@ def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple
             return "invalid_value", (
                 f"policy_ref/e_pred/u_c/gain have {got} values, not 5/3/2/6 per tick"
             )
+        if c.HasField("telemetry"):
+            problem = _problem(c.telemetry, Telemetry, run_id)
+            if problem is not None:
+                return problem[0], f"telemetry: {problem[1]}"
+            th, ch = c.telemetry.header, c.header
+            if (th.tick, th.uav_id) != (ch.tick, ch.uav_id):
+                return "invalid_value", (
+                    f"telemetry of tick {th.tick} UAV {th.uav_id} in the command of tick "
+                    f"{ch.tick} UAV {ch.uav_id}"
+                )
     if expected is NetworkTrace:
         n = len(msg.values)  # type: ignore[attr-defined]
         rows, cols = msg.n_iterations, msg.n_states  # type: ignore[attr-defined]

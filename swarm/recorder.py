@@ -84,8 +84,21 @@ class Recorder:
                     "not recording a malformed %s (further ones counted): %s", cls.__name__, err
                 )
             return
+        out = [(topic, m)]
+        if cls is msg.Command and m.HasField("telemetry"):
+            # The telemetry rides in the command; on file it keeps its own channel, as `swarm
+            # sim` writes it (swarm.sim_outputs), and the command goes without it.
+            tel = msg.Telemetry()
+            tel.CopyFrom(m.telemetry)
+            m.ClearField("telemetry")
+            where = keys.ParsedKey(self.run_id, keys.Topic.TELEMETRY, m.header.uav_id)
+            out.append((keys.mcap_topic(where), tel))
+        for channel, message in out:
+            self._write(channel, message, t_ns)
+
+    def _write(self, topic: str, m, t_ns: int) -> None:
         self.rec.write(topic, m, log_time_ns=t_ns)
-        if cls is msg.ScenarioInfo:  # what was flown, as a metadata record too
+        if isinstance(m, msg.ScenarioInfo):  # what was flown, as a metadata record too
             self.rec.add_metadata(
                 "scenario", {"name": m.name, "toml": m.scenario_toml, "seed": str(m.seed)}
             )

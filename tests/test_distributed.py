@@ -172,7 +172,6 @@ def test_malformed_payloads_are_counted_and_dropped(router):
                 keys.state_key(run_id, 1),
                 keys.topology_key(run_id),
                 keys.summary_key(run_id),
-                keys.telemetry_key(run_id, 2),
             ]
             while not stop_flag.is_set():
                 for t in topics:
@@ -191,7 +190,7 @@ def test_malformed_payloads_are_counted_and_dropped(router):
     assert _wait_all(agents) == [0, 0, 0]
     assert sent["n"] > 100
     dropped = summary["malformed_dropped"]
-    assert dropped.get("Command", 0) > 0 and dropped.get("Telemetry", 0) > 0
+    assert dropped.get("Command", 0) > 0
     assert summary["ticks"] == 120
     for u in summary["uavs"]:
         assert np.isfinite(u["rms_error_m"])

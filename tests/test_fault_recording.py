@@ -35,7 +35,7 @@ BUDGET_S = 50.0  # the whole distributed run, startup to the finalised MCAP
 RULES = [
     "drop:state:p=0.3",  # published by the agents
     "dup:command:p=0.3",  # published by the agents
-    "corrupt:telemetry:p=0.3",  # published by the agents
+    "corrupt:state:p=0.3",  # published by the agents (after the drop rule)
     "partition:plant/state:from_s=5,to_s=10",  # published by the plant: ticks 10..19
 ]
 # The counter each rule's kind moves (the others stay 0).
@@ -150,6 +150,6 @@ def test_recorded_fault_counts_equal_the_injectors_own(flown):
     print("recorded fault totals", totals)
     assert all(n > 0 for n in totals.values()), totals
     assert totals["partition:plant/state:from_s=5,to_s=10"] == 10  # ticks 10..19
-    # every agent publishes one state, one command and one telemetry per tick
+    # every agent publishes one state and one command per tick
     for rule in RULES[:3]:
         assert totals[rule] < 3 * TICKS * 0.6, (rule, totals[rule])

@@ -266,6 +266,28 @@ def test_command_policy_fields_must_agree_on_the_number_of_ticks(name: str) -> N
     _rejects(sm.Command, _raw(msg), "invalid_value")
 
 
+def test_the_telemetry_a_command_carries_is_validated_as_telemetry() -> None:
+    msg = example(sm.Command)
+    assert msg.HasField("telemetry") and sm.decode(sm.Command, sm.encode(msg)) == msg
+    msg.telemetry.u.append(0.5)  # three values of a 2-vector
+    err = _rejects(sm.Command, _raw(msg), "invalid_value")
+    assert "telemetry: u has 3 values" in str(err)
+    msg = example(sm.Command)
+    msg.telemetry.header.msg_type = sm.msg_type_of(sm.Command)
+    _rejects(sm.Command, _raw(msg), "wrong_msg_type")
+    msg = example(sm.Command)
+    msg.telemetry.error.xe_m = float("nan")
+    _rejects(sm.Command, _raw(msg), "non_finite")
+
+
+@pytest.mark.parametrize(("field", "value"), [("tick", 8), ("uav_id", 4)])
+def test_a_commands_telemetry_is_of_its_tick_and_uav(field: str, value: int) -> None:
+    msg = example(sm.Command, tick=7, uav_id=3)
+    setattr(msg.telemetry.header, field, value)
+    err = _rejects(sm.Command, _raw(msg), "invalid_value")
+    assert "telemetry of tick" in str(err)
+
+
 def test_network_trace_shape_must_match() -> None:
     msg = example(sm.NetworkTrace)
     msg.values.append(1.0)

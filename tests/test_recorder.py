@@ -86,7 +86,9 @@ def test_every_published_message_is_recorded(recorded):
         assert counts[pose_topic(u)] == TICKS
     assert counts["/tf"] == TICKS * len(UAVS)
     assert report["dropped"] == {}
-    assert report["received"] == sum(expected.values())
+    # The telemetry rides in the commands: one received message, two channels on file.
+    telemetry = sum(n for topic, n in expected.items() if topic.endswith("/telemetry"))
+    assert report["received"] == sum(expected.values()) - telemetry
     assert report["per_topic"] == counts
     # the file reads back message by message, too (not only its summary section)
     assert {t: rec.counts[t] for t in expected} == expected
@@ -122,14 +124,14 @@ def test_rerun_reads_every_uav_pose_from_the_recording(recorded, tmp_path):
 
 
 def _load_plan(run: str, n: int) -> list[tuple[str, type, int]]:
-    """(key, class, uav id) of one tick of n UAVs: 4 messages per UAV and the plant state."""
+    """(key, class, uav id) of one tick of n UAVs: 3 messages per UAV (the command carries the
+    telemetry, as an agent's does) and the plant state."""
     from swarm import keys
 
     per_uav = {
         keys.measurement_key: msg.Measurement,
         keys.state_key: msg.AgentState,
         keys.command_key: msg.Command,
-        keys.telemetry_key: msg.Telemetry,
     }
     plan = [(f(run, u), cls, u) for u in range(1, n + 1) for f, cls in per_uav.items()]
     plan.append((keys.plant_state_key(run), msg.PlantState, 0))
@@ -160,8 +162,8 @@ def _topic_of(key: str) -> str:
 
 
 def test_recorder_keeps_up_with_50_uavs_at_10_hz(router, tmp_path):
-    """Real-time load of 50 UAVs at 10 Hz (4 messages per UAV and tick + the plant state,
-    ~2000 messages/s) for 5 s: every message is recorded."""
+    """Real-time load of 50 UAVs at 10 Hz (3 messages per UAV and tick + the plant state,
+    ~1500 messages/s, 4 channels per UAV on file) for 5 s: every message is recorded."""
     run, ticks = "load50", 50
     plan = _load_plan(run, 50)
     rec = start("record", "--connect", router, "--run-id", run, "--out", str(tmp_path))
@@ -178,6 +180,8 @@ def test_recorder_keeps_up_with_50_uavs_at_10_hz(router, tmp_path):
     counts = topic_counts(tmp_path / f"{run}.mcap")
     for key, _, _ in plan:
         assert counts.get(_topic_of(key)) == ticks, (key, counts.get(_topic_of(key)))
+    for u in range(1, 51):  # the telemetry the commands carried, on its own channel
+        assert counts.get(f"/uav/{u}/telemetry") == ticks, u
     report = json.loads(next(ln for ln in out.splitlines() if ln.startswith("RECORDED "))[9:])
     assert report["received"] == ticks * len(plan) and report["dropped"] == {}
 

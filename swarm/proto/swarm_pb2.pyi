@@ -126,7 +126,7 @@ class Measurement(_message.Message):
     def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., sim_time_s: _Optional[float] = ..., predecessor_id: _Optional[int] = ..., command_held: _Optional[bool] = ..., applied_v_mps: _Optional[float] = ..., applied_omega_radps: _Optional[float] = ...) -> None: ...
 
 class Command(_message.Message):
-    __slots__ = ("header", "v_mps", "omega_radps", "plan_v_mps", "plan_omega_radps", "policy_ref", "policy_e_pred", "policy_u_c", "policy_gain")
+    __slots__ = ("header", "v_mps", "omega_radps", "plan_v_mps", "plan_omega_radps", "policy_ref", "policy_e_pred", "policy_u_c", "policy_gain", "telemetry")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     V_MPS_FIELD_NUMBER: _ClassVar[int]
     OMEGA_RADPS_FIELD_NUMBER: _ClassVar[int]
@@ -136,6 +136,7 @@ class Command(_message.Message):
     POLICY_E_PRED_FIELD_NUMBER: _ClassVar[int]
     POLICY_U_C_FIELD_NUMBER: _ClassVar[int]
     POLICY_GAIN_FIELD_NUMBER: _ClassVar[int]
+    TELEMETRY_FIELD_NUMBER: _ClassVar[int]
     header: Header
     v_mps: float
     omega_radps: float
@@ -145,7 +146,8 @@ class Command(_message.Message):
     policy_e_pred: _containers.RepeatedScalarFieldContainer[float]
     policy_u_c: _containers.RepeatedScalarFieldContainer[float]
     policy_gain: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ..., plan_v_mps: _Optional[_Iterable[float]] = ..., plan_omega_radps: _Optional[_Iterable[float]] = ..., policy_ref: _Optional[_Iterable[float]] = ..., policy_e_pred: _Optional[_Iterable[float]] = ..., policy_u_c: _Optional[_Iterable[float]] = ..., policy_gain: _Optional[_Iterable[float]] = ...) -> None: ...
+    telemetry: Telemetry
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ..., plan_v_mps: _Optional[_Iterable[float]] = ..., plan_omega_radps: _Optional[_Iterable[float]] = ..., policy_ref: _Optional[_Iterable[float]] = ..., policy_e_pred: _Optional[_Iterable[float]] = ..., policy_u_c: _Optional[_Iterable[float]] = ..., policy_gain: _Optional[_Iterable[float]] = ..., telemetry: _Optional[_Union[Telemetry, _Mapping]] = ...) -> None: ...
 
 class AgentState(_message.Message):
     __slots__ = ("header", "x_m", "y_m", "theta_rad", "v_mps", "omega_radps", "predecessor_id", "mode", "prev_command_held", "applied_v_mps", "applied_omega_radps")
