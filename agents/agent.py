@@ -2,8 +2,9 @@
 
 Per measurement of tick k: the reference (the mission trajectory when it has no predecessor,
 else the predecessor's broadcast of tick k - D from the buffer, dead-reckoned if missing),
-one :class:`swarm.controller.Controller` step, then the state (for the follower), the command
-(for the plant) and the telemetry are published, in that order.
+one :class:`swarm.controller.Controller` step, then the command (for the plant, with the plan,
+the policy and the tick's telemetry) and the state (for the follower) are published, in that
+order.
 """
 
 from __future__ import annotations

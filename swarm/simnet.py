@@ -8,8 +8,8 @@ by its receiver, which runs the processes' own logic: :class:`swarm.pilot.Pilot`
 (bridging, safe mode, lost measurements), :class:`swarm.command_hold.CommandHold` for the
 plant (policy, plan, hold, safe command). Delays and reordering run on the simulation's clock (a
 message delayed by 150 ms with dt = 100 ms is delivered before tick k + 2), so a run is
-deterministic. Telemetry is not carried (nothing in the loop reads it): rules on it inject
-nothing here.
+deterministic. The commands carry no telemetry here (nothing in the loop reads it; the
+agents' do).
 
 Per tick k: due delayed messages are delivered; the plant publishes every measurement; in
 chain order each agent handles what it received (its measurement, its predecessor's states)
