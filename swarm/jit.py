@@ -5,11 +5,12 @@ Importing numba costs a process ≈ 65 MB (LLVM) and loading the JIT's cached ke
 again: an agent process was 180 MB, ten agents on a laptop 1.8 GB. The kernels that Python
 calls (those with an ``export`` signature) can instead be compiled once per machine into one
 extension module (``swarm kernels build``, numba's ``pycc``); a process that loads it never
-imports numba and runs in ≈ 40 MB, with the same arithmetic (the same LLVM code, generic
+imports numba (an agent runs in 70 MB), with the same arithmetic (the same LLVM code, generic
 x86-64/aarch64 target: results are bit-identical to the JIT's, tested).
 
 ``SWARM_KERNELS`` selects: ``auto`` (default: the AOT module if built for these sources,
-numba and numpy, else the JIT), ``jit`` or ``aot`` (the module must exist). The module lives
+numba and numpy, else the JIT), ``jit`` or ``aot`` (the module is required: ``swarm up`` and
+``swarm sim`` build it if missing, and fail if they cannot). The module lives
 in ``SWARM_KERNELS_DIR`` (default ``$XDG_CACHE_HOME/swarm`` or ``~/.cache/swarm``), named by a
 hash of the kernel sources and versions, so that an edit or an upgrade never loads stale code.
 A kernel without an export signature, called from Python while AOT is in use (tests do),
@@ -34,9 +35,8 @@ KERNEL_MODULES = ("model", "errors", "qp", "mpc", "solvers", "dnn", "pdnn")
 MODES = ("auto", "jit", "aot")
 
 _exports: dict[str, tuple[str, str, str]] = {}  # symbol -> (module, function, signature)
-_kernels: list[
-    tuple[str, str, Callable, dict]
-] = []  # every kernel: (module, function, fn, options)
+# Every kernel: (what the decorator returned, the Python function, numba's options).
+_kernels: list[tuple[object, Callable, dict]] = []
 _state: dict[str, object] = {}  # "mode", "module": resolved once per process
 
 
