@@ -104,13 +104,17 @@ def test_up_with_ten_followers_converges(tmp_path, mode):
 
 
 def test_join_and_sigkill_mid_run_relinks(router):
-    # Real time at 20x: 200 s of flight in 10 s of wall time, so there is a "mid-run".
+    # Real time at 20x: 300 s of flight in 15 s of wall time, so there is a "mid-run" and, even
+    # when the newcomer's process is slow to start on a loaded machine (each wall second is
+    # 20 s of flight), a minute and more of flight after it joins to converge.
     run_id = "members"
     plant = start(
         "plant",
         "paper",
         "--set",
         "fleet.count=4",
+        "--set",
+        "scenario.duration_s=300",
         "--connect",
         router,
         "--run-id",
@@ -142,16 +146,18 @@ def test_join_and_sigkill_mid_run_relinks(router):
     gone = departed[0]
     assert gone != 1
     assert 5 in joined
+    join_tick = next(t.header.tick for t in topos if 5 in t.joined)
+    assert join_tick <= summary["ticks"] - 120, f"the newcomer joined at tick {join_tick}: too late"
     final = {ln.uav_id: ln.predecessor_id for ln in topos[-1].links}
     assert gone not in final
     assert list(final)[-1] == 5  # the newcomer at the tail
     chain = list(final)
     for i, u in enumerate(chain):
         assert final[u] == (chain[i - 1] if i else 0)
-    # Everyone still flying converges again (the newcomer joined at sim ~100 s).
+    # Everyone still flying converges again (the newcomer joined at sim ~100-150 s).
     by_id = {u["id"]: u for u in summary["uavs"]}
     for u in chain:
-        assert by_id[u]["final_error_m"] < 0.5, by_id[u]
+        assert by_id[u]["final_error_m"] < 0.5, (by_id[u], f"newcomer joined at tick {join_tick}")
 
 
 def test_malformed_payloads_are_counted_and_dropped(router):
