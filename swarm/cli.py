@@ -283,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "kernels",
-        help="the numeric kernels compiled ahead of time (agents run in ~40 MB instead of 180)",
+        help="the numeric kernels compiled ahead of time (agents run in ~70 MB instead of 180)",
         description="Compile the kernels ahead of time (numba pycc, needs a C compiler), or "
         "show which kernels this install runs. SWARM_KERNELS=auto|jit|aot selects (default "
         "auto: the compiled module when built, else numba's JIT); SWARM_KERNELS_DIR is where "
@@ -342,9 +342,13 @@ def cmd_kernels(args: argparse.Namespace) -> int:
     if args.action == "build":
         print(jit.build_in_subprocess())
         return 0
-    built = path.exists()
-    print(f"SWARM_KERNELS={jit.mode()}; module {path} ({'built' if built else 'not built'})")
-    print(f"this install runs: {'aot' if jit.mode() != 'jit' and built else 'jit'}")
+    built = "built" if path.exists() else "not built"
+    print(f"SWARM_KERNELS={jit.mode()}; module {path} ({built})")
+    try:
+        runs = jit.active_mode()
+    except jit.KernelError as exc:  # SWARM_KERNELS=aot without the module
+        runs = f"nothing: {exc}"
+    print(f"this install runs: {runs}")
     return 0
 
 

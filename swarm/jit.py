@@ -171,9 +171,9 @@ def njit(export: str | None = None, **options) -> Callable[[Callable], Callable]
     return decorate
 
 
-def build(directory: Path | None = None, verbose: bool = False) -> Path:
-    """Compile every exported kernel into the AOT module (≈ 1 min on 2 cores), in this
-    process, which must run the JIT (``SWARM_KERNELS=jit``); returns the module's path.
+def build(verbose: bool = False) -> Path:
+    """Compile every exported kernel into the AOT module at :func:`module_path` (≈ 25 s on 2
+    cores), in this process, which must run the JIT (``SWARM_KERNELS=jit``); returns its path.
     Written under a temporary name and renamed: concurrent builds never load a torn file."""
     if active_mode() != "jit":
         raise KernelError(
@@ -186,10 +186,10 @@ def build(directory: Path | None = None, verbose: bool = False) -> Path:
 
     for name in KERNEL_MODULES:
         importlib.import_module(f"swarm.{name}")
-    target = Path(directory) if directory is not None else cache_dir()
-    target.mkdir(parents=True, exist_ok=True)
+    final = module_path()
+    final.parent.mkdir(parents=True, exist_ok=True)
     name = module_name()
-    with tempfile.TemporaryDirectory(dir=target, prefix=".build-") as tmp:
+    with tempfile.TemporaryDirectory(dir=final.parent, prefix=".build-") as tmp:
         cc = CC(name)
         cc.output_dir = tmp
         cc.verbose = verbose
@@ -200,7 +200,6 @@ def build(directory: Path | None = None, verbose: bool = False) -> Path:
             cc.export(sym, sig)(dispatcher.py_func)
         cc.compile()
         (built,) = Path(tmp).glob(name + ".*")
-        final = target / (name + importlib.machinery.EXTENSION_SUFFIXES[0])
         os.replace(built, final)
     return final
 
