@@ -180,9 +180,10 @@ class Agent:
     def _telemetry(self, t, k: int, stamp: int, step, mode: int, stale: int) -> None:
         """Fill ``t`` (the command's Telemetry field) from a controller step."""
         qp = step.qp
-        h = t.header
-        h.schema_version, h.msg_type = msg.SCHEMA_VERSION, msg.msg_type_of(msg.Telemetry)
-        h.run_id, h.tick, h.stamp_ns, h.uav_id = self.run_id, k, stamp, self.uav_id
+        t.header.CopyFrom(
+            msg.make_header(msg.Telemetry, run_id=self.run_id, tick=k, stamp_ns=stamp,
+                            uav_id=self.uav_id)
+        )  # fmt: skip
         t.solver_status = STATUS_CODES.get(qp.status.value, pb.SOLVER_STATUS_NUMERICAL_ERROR)
         t.solver_iterations, t.solver_residual = int(qp.iterations), float(qp.residual)
         t.solve_time_ns, t.step_time_ns = int(qp.solve_time_s * 1e9), int(step.step_time_s * 1e9)

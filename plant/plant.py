@@ -19,7 +19,6 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -85,8 +84,9 @@ class Plant:
         self.gone_since: dict[int, float] = {}
         self.pending_add: list[tuple[int, np.ndarray]] = []
         self.logs: dict[int, UavLog] = {}
-        # (uav, tick) -> the Telemetry its command carried, for the summary (a duplicate once)
-        self._telemetry: dict[tuple[int, int], Any] = {}
+        # (uav, tick) -> what the summary needs of the Telemetry its command carried (a
+        # duplicate once; the values, not the message, which would keep the whole command)
+        self._telemetry: dict[tuple[int, int], tuple[float, float, float, float, int, int]] = {}
         self.command_misses = 0
         self.commands_rejected = 0
         self.departures: list[int] = []
@@ -377,8 +377,10 @@ class Plant:
             if c is None:
                 return
             u, tk = c.header.uav_id, c.header.tick
-            if c.HasField("telemetry") and u in self.world.uav_ids:
-                self._telemetry[(u, tk)] = c.telemetry  # a late command's too
+            if c.HasField("telemetry") and u in self.world.uav_ids:  # a late command's too
+                t = c.telemetry
+                self._telemetry[(u, tk)] = (t.error.xe_m, t.error.ye_m, t.u[0], t.u[1],
+                                            t.solver_iterations, t.solve_time_ns)  # fmt: skip
             if u not in self.world.uav_ids or tk != k:
                 return  # late (already held) or not flying: not an error
             # Commands outside the physical envelope are rejected, never integrated; NaN/inf
@@ -400,13 +402,13 @@ class Plant:
         """The telemetry of the commands received (a lost command's is lost with it), in tick
         order, into the per-UAV logs of the summary."""
         kept, self._telemetry = self._telemetry, {}
-        for _, t in sorted(kept.items()):
-            lg = self.logs.setdefault(t.header.uav_id, UavLog())
-            lg.ticks.append(t.header.tick)
-            lg.err_xy.append((t.error.xe_m, t.error.ye_m))
-            lg.u.append((t.u[0], t.u[1]))
-            lg.iterations.append(t.solver_iterations)
-            lg.solve_time_s.append(t.solve_time_ns * 1e-9)
+        for (uav, tick), (xe, ye, u1, u2, iterations, solve_ns) in sorted(kept.items()):
+            lg = self.logs.setdefault(uav, UavLog())
+            lg.ticks.append(tick)
+            lg.err_xy.append((xe, ye))
+            lg.u.append((u1, u2))
+            lg.iterations.append(iterations)
+            lg.solve_time_s.append(solve_ns * 1e-9)
 
     def _publish_truth(self, k: int, ids: list[int], missed: list[int]) -> None:
         m = msg.new(msg.PlantState, self.run_id, k, self._stamp_ns(), sim_time_s=k * self.dt)

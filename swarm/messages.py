@@ -366,10 +366,10 @@ def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple
         n = len(getattr(msg, name))
         if n != length:
             return "invalid_value", f"{name} has {n} values, expected {length}"
-    if expected is Command and len(msg.plan_v_mps) != len(msg.plan_omega_radps):  # type: ignore[attr-defined]
-        return "invalid_value", "plan_v_mps and plan_omega_radps differ in length"
     if expected is Command:
         c: Any = msg
+        if len(c.plan_v_mps) != len(c.plan_omega_radps):
+            return "invalid_value", "plan_v_mps and plan_omega_radps differ in length"
         m = len(c.policy_u_c) // 2
         got = (len(c.policy_ref), len(c.policy_e_pred), len(c.policy_u_c), len(c.policy_gain))
         if got != (5 * m, 3 * m, 2 * m, 6 * m):

@@ -121,18 +121,15 @@ class Pilot:
         br = self.buffer.reference(k)
         return (None, 0) if br is None else (br.ref, br.predicted_ticks)
 
-    def preview(self, k: int) -> np.ndarray | None:
+    def preview(self, k: int, upcoming: np.ndarray | None = None) -> np.ndarray | None:
         """(M, 2) reference speeds [m/s, rad/s] of ticks k+1 .. k+M already received (the
-        time gap D puts the predecessor's broadcasts of k+1-D .. k ahead of the follower)."""
+        time gap D puts the predecessor's broadcasts of k+1-D .. k ahead of the follower), for
+        the plan: the speeds of :meth:`upcoming` (given, if already computed). None for the
+        leader: its plan holds the speeds, as the MPC's prediction does."""
         if self.pred_id == 0:
             return None
-        rows = []
-        for j in range(1, self.sc.mpc.horizon_control):
-            t = self.buffer.wanted_tick(k + j)
-            if not self.buffer.has(t):
-                break
-            rows.append(self.buffer.state(t)[3:5])
-        return np.array(rows) if rows else None
+        up = self.upcoming(k) if upcoming is None else upcoming
+        return None if up is None else up[:, 3:5]
 
     def upcoming(self, k: int) -> np.ndarray | None:
         """(M, 5) references of ticks k+1 .. k+M known now (M <= Nc - 1), for the policy sent
@@ -182,7 +179,8 @@ class Pilot:
             refs = [self.reference(t)[0] for t in range(k - gap, k)]
             if all(r is not None for r in refs):
                 gap_refs = np.array([r[3:5] for r in refs])
-        st = self.ctrl.step(pose, ref, applied, gap, self.preview(k), gap_refs, self.upcoming(k))
+        ahead = self.upcoming(k)
+        st = self.ctrl.step(pose, ref, applied, gap, self.preview(k, ahead), gap_refs, ahead)
         self.last_v_mps = st.v_mps
         mode = Mode.NORMAL if stale == 0 else Mode.DEAD_RECKONING
         return PilotOutput(st.v_mps, st.omega_radps, mode, stale, st)
