@@ -19,7 +19,6 @@ Pure python: no zenoh, rerun or mcap import here (agents import this module).
 from __future__ import annotations
 
 import logging
-import math
 import struct
 import threading
 import zlib
@@ -29,10 +28,10 @@ from typing import Any, Final, TypeVar
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
-from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 
 from swarm.keys import Topic
+from swarm.message_checks import first_problem
 from swarm.proto import swarm_pb2 as pb
 
 __all__ = [
@@ -173,8 +172,6 @@ _FIXED_LENGTHS: Final[dict[type[Message], dict[str, int]]] = {
     Telemetry: {"u": 2, "u_c": 2, "d_hat": 2},
 }
 
-_FLOAT_CPP_TYPES: Final = frozenset({FieldDescriptor.CPPTYPE_DOUBLE, FieldDescriptor.CPPTYPE_FLOAT})
-
 M = TypeVar("M", bound=Message)
 
 
@@ -256,15 +253,21 @@ def command_and_state(
 ) -> tuple[pb.Command, pb.AgentState]:
     """An agent's Command (for the plant) and AgentState (for its follower) answering the
     Measurement ``m``: the same tick, stamp and UAV; plan (M, 2) [m/s, rad/s] for the ticks
-    after, policy its (ref (5,), e_pred (3,), u_c (2,), gain (2, 3)) samples for them
-    (swarm.command_hold.PolicySample); the state repeats whether the plant flew another
-    command over the last tick."""
+    after, policy for them (a swarm.command_hold.Policy, or its (ref (5,), e_pred (3,), u_c
+    (2,), gain (2, 3)) samples, swarm.command_hold.PolicySample); the state repeats whether
+    the plant flew another command over the last tick."""
     h = m.header
-    plan_v, plan_w = [float(r[0]) for r in plan], [float(r[1]) for r in plan]
-    flat: tuple[list[float], ...] = ([], [], [], [])  # ref, e_pred, u_c, gain of every tick
-    for sample in policy:  # a loop of tolist()s: 3x faster than concatenating (measured)
-        for field, values in zip(flat, sample, strict=True):
-            field.extend(np.ravel(values).tolist())
+    steps = np.asarray(plan, dtype=float).reshape(-1, 2)
+    plan_v, plan_w = steps[:, 0].tolist(), steps[:, 1].tolist()
+    flat: tuple[list[float], ...]  # ref, e_pred, u_c, gain of every tick
+    if hasattr(policy, "gains"):  # a swarm.command_hold.Policy: its arrays, row after row
+        p: Any = policy
+        flat = tuple(a.ravel().tolist() for a in (p.refs, p.e_pred, p.u_c, p.gains))
+    else:
+        flat = ([], [], [], [])
+        for sample in policy:  # a loop of tolist()s: 3x faster than concatenating (measured)
+            for field, values in zip(flat, sample, strict=True):
+                field.extend(np.ravel(values).tolist())
     cmd = new(
         Command, run_id, h.tick, h.stamp_ns, h.uav_id, v_mps=v_mps, omega_radps=omega_radps,
         plan_v_mps=plan_v, plan_omega_radps=plan_w, policy_ref=flat[0], policy_e_pred=flat[1],
@@ -316,33 +319,11 @@ def policy_of(c: pb.Command) -> CommandPolicy:
 # --- validation ---------------------------------------------------------------------------------
 
 
-def _check_fields(msg: Message, path: str) -> tuple[str, str] | None:
-    """First problem (kind, detail) found in the set fields of `msg`, recursively, or None."""
-    for field, value in msg.ListFields():
-        name = f"{path}{field.name}"
-        if field.cpp_type in _FLOAT_CPP_TYPES:
-            values: Iterable[float] = value if field.is_repeated else (value,)
-            if not all(map(math.isfinite, values)):
-                return "non_finite", f"{name} holds a NaN or infinity"
-        elif field.cpp_type == FieldDescriptor.CPPTYPE_ENUM:
-            # proto3 enums are open: an undefined number parses fine and must be caught here.
-            defined = field.enum_type.values_by_number
-            values_e: Iterable[int] = value if field.is_repeated else (value,)
-            for v in values_e:
-                if v not in defined:
-                    return "invalid_enum", f"{name}={v} is not a {field.enum_type.name} value"
-        elif field.cpp_type == FieldDescriptor.CPPTYPE_MESSAGE:
-            subs: Iterable[Message] = value if field.is_repeated else (value,)
-            for i, sub in enumerate(subs):
-                sub_path = f"{name}[{i}]." if field.is_repeated else f"{name}."
-                problem = _check_fields(sub, sub_path)
-                if problem is not None:
-                    return problem
-    return None
-
-
-def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple[str, str] | None:
-    """First reason why `msg` is not a valid `expected` message, as (kind, detail), or None."""
+def _problem(
+    msg: Message, expected: type[Message], run_id: str | None, fields: bool = True
+) -> tuple[str, str] | None:
+    """First reason why `msg` is not a valid `expected` message, as (kind, detail), or None.
+    ``fields`` False: its floats and enums were already checked (a submessage)."""
     if not msg.HasField("header"):
         return "missing_header", "no header"
     header: pb.Header = msg.header  # type: ignore[attr-defined]
@@ -359,7 +340,7 @@ def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple
         return "run_id", f"header.run_id {header.run_id!r} != {run_id!r}"
     if expected in UAV_MESSAGE_CLASSES and header.uav_id == 0:
         return "invalid_value", "header.uav_id is 0 on a per-UAV message"
-    problem = _check_fields(msg, "")
+    problem = first_problem(msg) if fields else None
     if problem is not None:
         return problem
     for name, length in _FIXED_LENGTHS.get(expected, {}).items():
@@ -377,7 +358,7 @@ def _problem(msg: Message, expected: type[Message], run_id: str | None) -> tuple
                 f"policy_ref/e_pred/u_c/gain have {got} values, not 5/3/2/6 per tick"
             )
         if c.HasField("telemetry"):
-            problem = _problem(c.telemetry, Telemetry, run_id)
+            problem = _problem(c.telemetry, Telemetry, run_id, fields=False)
             if problem is not None:
                 return problem[0], f"telemetry: {problem[1]}"
             th, ch = c.telemetry.header, c.header
