@@ -66,6 +66,35 @@ class PolicySample(NamedTuple):
     gain: np.ndarray
 
 
+class Policy(Sequence):
+    """A controller's policy for ticks k+1 .. k+M as arrays (what a command carries): refs
+    (M, 5), e_pred (M, 3), u_c (M, 2), gains (M, 2, 3), row j for tick k+1+j. Item j is that
+    tick's :class:`PolicySample` (views of the rows). Arrays, not M samples: building and
+    flattening the samples into the command cost 15 us of an agent's tick (measured)."""
+
+    __slots__ = ("e_pred", "gains", "refs", "u_c")
+
+    def __init__(
+        self, refs: np.ndarray, e_pred: np.ndarray, u_c: np.ndarray, gains: np.ndarray
+    ) -> None:
+        m = len(refs)
+        shapes = (refs.shape, e_pred.shape, u_c.shape, gains.shape)
+        if shapes != ((m, 5), (m, 3), (m, 2), (m, 2, 3)):
+            raise ValueError(f"policy arrays of shapes {shapes}, not (M, 5/3/2/(2, 3))")
+        self.refs, self.e_pred, self.u_c, self.gains = refs, e_pred, u_c, gains
+
+    def __len__(self) -> int:
+        return len(self.refs)
+
+    def __getitem__(self, j):  # type: ignore[override]
+        if isinstance(j, slice):
+            return [self[i] for i in range(*j.indices(len(self)))]
+        return PolicySample(self.refs[j], self.e_pred[j], self.u_c[j], self.gains[j])
+
+
+NO_POLICY = Policy(np.zeros((0, 5)), np.zeros((0, 3)), np.zeros((0, 2)), np.zeros((0, 2, 3)))
+
+
 def policy_command(
     s: PolicySample, pose: np.ndarray, vehicle, du_min: Sequence[float], du_max: Sequence[float]
 ) -> tuple[float, float]:

@@ -29,18 +29,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.command_hold import PolicySample
+from swarm.command_hold import NO_POLICY, Policy
 from swarm.config import Scenario
 from swarm.errors import discrete_error_model, tracking_error
 from swarm.mpc import (
     MpcProblem,
     MpcWeights,
     first_move_gain,
+    plan_rollout_nb,
     policy_rollout_nb,
     shift_row_multipliers,
 )
 from swarm.observer import DisturbanceObserver, compensation
 from swarm.qp import QPResult, QPStatus
+
+_NO_PREVIEW = np.zeros((0, 2))
 
 
 def planned_commands(
@@ -54,19 +57,12 @@ def planned_commands(
     the MPC's prediction, unless ``preview`` (M, 2) gives those of ticks k+1 .. k+M [m/s,
     rad/s] (a follower knows its next D references: its predecessor broadcast them already);
     beyond M the last one is held."""
-    a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
-    steps = du.reshape(-1, 2)
+    steps = np.ascontiguousarray(du, dtype=float).reshape(-1, 2)
     out = np.empty((len(steps) - 1, 2))
-    e, u, u_c = e.copy(), u.copy(), u_c.copy()
-    for j in range(1, len(steps)):
-        e = a_bar @ e + b_bar @ u_c
-        if preview is not None and len(preview):
-            v_r, w_r = (float(x) for x in preview[min(j, len(preview)) - 1])
-            a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
-        u = u + steps[j]
-        u_c = u + u_d
-        out[j - 1, 0] = min(max(v_r * math.cos(e[2]) - u_c[0], v_min), v_max)
-        out[j - 1, 1] = min(max(w_r - u_c[1], -w_max), w_max)
+    pv = _NO_PREVIEW if preview is None else np.asarray(preview, dtype=float)
+    plan_rollout_nb(steps, np.asarray(e, dtype=float), np.asarray(u, dtype=float),
+                    np.asarray(u_c, dtype=float), np.asarray(u_d, dtype=float), float(v_r),
+                    float(w_r), pv, dt_s, v_min, v_max, w_max, out)  # fmt: skip
     return out
 
 
@@ -109,7 +105,7 @@ class ControlStep:
     qp: QPResult
     step_time_s: float
     plan: np.ndarray  # (Nc - 1, 2) planned (v, omega) for ticks k+1.. (see planned_commands)
-    policy: tuple[PolicySample, ...] = ()  # for ticks k+1.. (see Controller._policy)
+    policy: Policy = NO_POLICY  # for ticks k+1.. (see Controller._policy)
 
 
 class Controller:
@@ -293,9 +289,7 @@ class Controller:
         k = first_move_gain(self.weights, v_r, w_r)[:, :3]
         return k - self.observer.gain if self.observer is not None else k.copy()
 
-    def _policy(
-        self, qp: QPResult, e, u, u_c, u_d, d_hat, v_r: float, w_r: float, refs
-    ) -> tuple[PolicySample, ...]:
+    def _policy(self, qp: QPResult, e, u, u_c, u_d, d_hat, v_r: float, w_r: float, refs) -> Policy:
         """The policy for ticks k+1 .. k+M (M = min(Nc - 1, len(refs))): the plan's sample j
         (u(k+j) = u(k) + the planned du's, u_d held: at the predicted error the observer's
         estimate does not change), the error the MPC predicts for it (e rolled forward with
@@ -309,14 +303,14 @@ class Controller:
         the plan's speeds do) biases e_pred by B d_hat: 9-12x (median, measured)."""
         n_c = self.weights.n_c
         if refs is None or not len(refs) or qp.status != QPStatus.SOLVED or n_c < 2:
-            return ()
+            return NO_POLICY
         refs = np.array(refs[: n_c - 1], dtype=float)  # a copy: the samples keep its rows
         m = len(refs)
         e_pred, u_cs = np.empty((m, 3)), np.empty((m, 2))
         policy_rollout_nb(qp.x[: 2 * n_c].reshape(-1, 2), e, u, u_c, u_d, d_hat, v_r, w_r, refs,
                           self.weights.dt_s, e_pred, u_cs)  # fmt: skip
-        gains = [self._cached_gain(float(r[3]), float(r[4])) for r in refs]
-        return tuple(PolicySample(refs[j], e_pred[j], u_cs[j], gains[j]) for j in range(m))
+        gains = np.array([self._cached_gain(float(r[3]), float(r[4])) for r in refs])
+        return Policy(refs, e_pred, u_cs, gains)
 
     def _plan(self, qp: QPResult, e, u, u_c, u_d, v_r: float, w_r: float, preview) -> np.ndarray:
         """The commands the MPC plans for ticks k+1 .. k+Nc-1: u(k+j) = u(k) + sum du (eq 19

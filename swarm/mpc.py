@@ -137,6 +137,31 @@ def first_move_gain(wts: MpcWeights, v_r: float, omega_r: float) -> np.ndarray:
     )
 
 
+@njit(export="void(f8[:, :], " + "f8[:], " * 4 + "f8, f8, f8[:, :], f8, f8, f8, f8, f8[:, :])")
+def plan_rollout_nb(steps, e, u, u_c, u_d, v_r, w_r, preview, dt_s, v_min, v_max, w_max, out):
+    """Compiled body of :func:`swarm.controller.planned_commands`: rows j = 0 .. Nc-2 of out
+    (Nc - 1, 2) the planned (v, omega) of tick k+1+j. steps (Nc, 2) the optimal du's; e (3,),
+    u, u_c, u_d (2,) of tick k at reference speeds v_r, w_r; preview (M, 2) the reference speeds
+    of ticks k+1 .. k+M (M = 0: held), the last one held beyond M."""
+    a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
+    e, u, u_c = e.copy(), u.copy(), u_c.copy()
+    e_next = np.empty(3)
+    m = preview.shape[0]
+    for j in range(1, steps.shape[0]):
+        for r in range(3):  # e = A_bar e + B_bar u_c (eq 5)
+            e_next[r] = (a_bar[r, 0] * e[0] + a_bar[r, 1] * e[1] + a_bar[r, 2] * e[2]
+                         + b_bar[r, 0] * u_c[0] + b_bar[r, 1] * u_c[1])  # fmt: skip
+        e[:] = e_next
+        if m > 0:
+            v_r, w_r = preview[min(j, m) - 1, 0], preview[min(j, m) - 1, 1]
+            a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
+        for c in range(2):
+            u[c] += steps[j, c]  # eq 19 continued
+            u_c[c] = u[c] + u_d[c]
+        out[j - 1, 0] = min(max(v_r * np.cos(e[2]) - u_c[0], v_min), v_max)
+        out[j - 1, 1] = min(max(w_r - u_c[1], -w_max), w_max)
+
+
 @njit(export="void(f8[:, :], " + "f8[:], " * 5 + "f8, f8, f8[:, :], f8, f8[:, :], f8[:, :])")
 def policy_rollout_nb(steps, e, u, u_c, u_d, d_hat, v_r, w_r, refs, dt_s, e_out, u_c_out):
     """Compiled body of :meth:`swarm.controller.Controller._policy`: rows j = 0 .. M-1 of

@@ -25,6 +25,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from swarm.command_hold import NO_POLICY, Policy
 from swarm.config import Scenario
 from swarm.controller import Controller, ControlStep
 from swarm.faults import SAFE_DECEL_MPS2, safe_mode_settings
@@ -58,10 +59,10 @@ class PilotOutput:
         return self.step.plan if self.step is not None else np.zeros((0, 2))
 
     @property
-    def policy(self) -> tuple:
-        """The controller's policy samples for the next ticks (swarm.command_hold.PolicySample);
-        empty in safe mode."""
-        return self.step.policy if self.step is not None else ()
+    def policy(self) -> Policy:
+        """The controller's policy for the next ticks (swarm.command_hold.Policy); empty in
+        safe mode."""
+        return self.step.policy if self.step is not None else NO_POLICY
 
 
 class Pilot:

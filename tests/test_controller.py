@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swarm import config
-from swarm.controller import Controller
+from swarm.controller import Controller, planned_commands
 from swarm.errors import discrete_error_model, tracking_error
 from swarm.mpc import first_move_gain
 
@@ -92,7 +92,7 @@ def test_policy_follows_the_plan_with_the_models_error_prediction(sc):
 
 def test_no_policy_without_known_references(sc):
     st = Controller(sc, "exact").step(np.zeros(3), _ref(0, sc.scenario.dt_s))
-    assert st.policy == ()
+    assert len(st.policy) == 0
 
 
 def test_a_gap_longer_than_the_plan_restarts_the_disturbance_estimate(sc):
@@ -117,3 +117,29 @@ def test_a_gap_within_the_plan_keeps_estimating(sc):
     out = ctrl.step(_pose_for(_ref(4, dt), np.array([0.2, -0.1, 0.03])), _ref(4, dt),
                     applied=tuple(st.plan[1]), gap_ticks=2)  # fmt: skip
     assert np.all(np.abs(out.d_hat) > 1e-4)
+
+
+@pytest.mark.parametrize("preview", [None, np.array([[7.0, 0.05], [8.0, -0.02]])])
+def test_plan_rolls_the_error_model_forward_by_hand(preview):
+    """planned_commands (compiled) against the plan written out by hand: e(k+j) = A e + B u_c
+    (eq 5) at the reference speeds of the tick, u(k+j) = u(k+j-1) + du_j (eq 19), the command
+    v_r cos(theta_e) - u_c1, omega_r - u_c2 saturated; the preview's speeds, the last held."""
+    dt, v_r, w_r = 0.5, 6.0, 0.03
+    du = np.array([0.1, -0.02, 0.05, 0.01, -0.2, 0.03, 0.02, -0.04])  # Nc = 4
+    e, u, u_c, u_d = (np.array([0.4, -0.3, 0.05]), np.array([0.2, 0.01]),
+                      np.array([0.25, 0.0]), np.array([0.05, -0.01]))  # fmt: skip
+    limits = (3.0, 9.0, 0.025)
+    plan = planned_commands(du, e, u, u_c, u_d, v_r, w_r, dt, *limits, preview)
+    want, vr, wr = [], v_r, w_r
+    for j in range(1, 4):
+        a, b = discrete_error_model(vr, wr, dt)
+        e = a @ e + b @ u_c
+        if preview is not None:
+            vr, wr = preview[min(j, len(preview)) - 1]
+        u = u + du[2 * j : 2 * j + 2]
+        u_c = u + u_d
+        want.append((min(max(vr * math.cos(e[2]) - u_c[0], 3.0), 9.0),
+                     min(max(wr - u_c[1], -0.025), 0.025)))  # fmt: skip
+    assert plan.shape == (3, 2)
+    np.testing.assert_allclose(plan, want, rtol=0, atol=1e-12)
+    assert np.any(np.abs(plan[:, 1]) == 0.025)  # the saturation was exercised
