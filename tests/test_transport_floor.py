@@ -1,0 +1,42 @@
+"""Smoke test of bench/transport_floor.py: the echo plant and agents over a loopback router."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from transport_floor import run_floor
+
+pytestmark = pytest.mark.zenoh
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_floor_of_two_agents_in_peer_mode():
+    t0 = time.monotonic()
+    r = run_floor(2, 30, "peer")
+    assert time.monotonic() - t0 < 60
+    assert r["misses"] == 0 and r["warmup_misses"] == 0
+    assert 0 < r["tick_p50_ms"] <= r["tick_p99_ms"] and math.isfinite(r["tick_p99_ms"])
+    cpu = r["cpu_ms_per_tick"]
+    for k in ("plant", "router", "agent_median", "agent_max", "agents_sum", "total"):
+        assert math.isfinite(cpu[k]) and cpu[k] >= 0, (k, cpu[k])
+    assert cpu["plant"] > 0 and cpu["agent_median"] > 0
+    assert 0 < r["cpu_bound_ms"] == pytest.approx(cpu["total"] / os.cpu_count())
+    assert r["plant_cpu_ms_per_tick_self"] > 0
+    # Everyone exited on their own (the agents on the plant's "done"), and nobody is left.
+    assert r["killed"] == 0 and r["agent_exit_codes"] == [0, 0]
+    assert len(r["pids"]) == 4  # router, plant, two agents
+    assert [p for p in r["pids"] if _alive(p)] == []
