@@ -41,6 +41,7 @@ import time
 from pathlib import Path
 
 from swarm import keys
+from swarm.cli import SINGLE_THREAD_RUNTIME
 from swarm.launcher import free_port
 from swarm.launcher import swarm_cmd as swarm
 from swarm.transport import Bus, drain
@@ -51,6 +52,7 @@ MEASUREMENT_B, COMMAND_B, STATE_B, PLANT_STATE_B_PER_UAV = 80, 790, 90, 60
 DEADLINE_S = 2.0  # plant/plant.py's lockstep default (--deadline-ms 2000)
 WARMUP = 20
 SETTLE_S = 0.5  # after the last agent's token: its subscriptions reach the plant's session
+PLANT_GONE_S = 15.0  # an agent exits when the plant's token is gone this long (agents/agent.py)
 HANDSHAKE_S = 30.0  # the plant waits this long for the parent at each CPU mark
 
 
@@ -70,7 +72,11 @@ def echo_agent(a: argparse.Namespace) -> int:
     """UAV a.uav: a command then a state for each measurement; reads the predecessor's states."""
     run, u = a.run_id, a.uav
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    plant_gone = threading.Event()
+    gone_since: list[float | None] = [None]  # a token can vanish a while under load (1 s lease)
+
+    def on_plant(_key: str, alive: bool) -> None:
+        gone_since[0] = None if alive else time.monotonic()
+
     ckey, skey = keys.command_key(run, u), keys.state_key(run, u)
     cpad, spad = bytes(COMMAND_B - TICK.size), bytes(STATE_B - TICK.size)
     with Bus(mode=a.mode, connect=[a.connect], linger_s=0.5) as bus:
@@ -79,12 +85,10 @@ def echo_agent(a: argparse.Namespace) -> int:
         if u > 1:
             bus.subscribe_queue(keys.state_key(run, u - 1), inbox, "state")
         bus.subscribe_queue(keys.measurement_key(run, u), inbox, "measurement")
-        bus.watch_liveliness(
-            keys.alive_plant_key(run), lambda _k, alive: None if alive else plant_gone.set()
-        )
+        bus.watch_liveliness(keys.alive_plant_key(run), on_plant)
         bus.token(keys.alive_uav_key(run, u))  # after the subscriptions, as agents/agent.py
         t_end = time.monotonic() + a.timeout_s
-        while time.monotonic() < t_end and not plant_gone.is_set():
+        while (now := time.monotonic()) < t_end and now - (gone_since[0] or now) < PLANT_GONE_S:
             for tag, _key, payload in drain(inbox, 0.2):
                 (k,) = TICK.unpack_from(payload)  # a state is read, then dropped
                 if tag == "measurement":
@@ -181,6 +185,8 @@ def run_floor(
     ep = f"tcp/127.0.0.1:{free_port()}"
     rid, me = f"floor{n}", [sys.executable, str(Path(__file__).resolve())]
     common = ["--connect", ep, "--mode", mode, "--run-id", rid, "--timeout-s", str(timeout_s)]
+    # Plant and agents on the one-worker Zenoh runtime `swarm plant|agent` set (swarm/cli.py).
+    env = {"ZENOH_RUNTIME": SINGLE_THREAD_RUNTIME} | dict(os.environ)
     t_end = time.monotonic() + timeout_s
     router = subprocess.Popen(swarm("router", "--listen", ep), stdout=subprocess.DEVNULL)
     procs, agents = [router], []
@@ -189,11 +195,13 @@ def run_floor(
         plant = subprocess.Popen(
             [*me, "--role", "plant", "--n", str(n), "--ticks", str(ticks), "--warmup", str(warmup),
              *common],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT, env=env,
         )  # fmt: skip
         procs.append(plant)
         for u in range(1, n + 1):
-            agents.append(subprocess.Popen([*me, "--role", "agent", "--uav", str(u), *common]))
+            agents.append(
+                subprocess.Popen([*me, "--role", "agent", "--uav", str(u), *common], env=env)
+            )
             procs.append(agents[-1])
         marks: list[dict] = []
         while True:  # one line at a time: the plant waits for a go after each MARK
@@ -217,8 +225,8 @@ def run_floor(
         plant_ms, router_ms = per_tick.pop("plant"), per_tick.pop("router")
         agent_ms = list(per_tick.values())
         total = plant_ms + router_ms + sum(agent_ms)
-    finally:  # the plant lingers 0.5 s, the agents exit on its "done": 10 s, then SIGKILL
-        grace_end = time.monotonic() + 10.0
+    finally:  # the agents exit on the plant's "done" (at worst 15 s after its exit), or SIGKILL
+        grace_end = time.monotonic() + PLANT_GONE_S + 5.0
         killed = sum(_reap(p, grace_end) for p in procs[1:])
         router.terminate()
         _reap(router, grace_end + 5.0)
@@ -245,19 +253,28 @@ def main() -> int:
     for opt, typ in (("--connect", str), ("--run-id", str), ("--n", int), ("--uav", int)):
         ap.add_argument(opt, type=typ, help=argparse.SUPPRESS)
     ap.add_argument("--warmup", type=int, default=WARMUP, help=argparse.SUPPRESS)
-    ap.add_argument("--timeout-s", type=float, default=300.0, help=argparse.SUPPRESS)
+    ap.add_argument("--timeout-s", type=float, default=300.0, help="per N (default 300)")
     a = ap.parse_args()
     if a.role == "plant":
         return echo_plant(a)
     if a.role == "agent":
         return echo_agent(a)
-    rows = [run_floor(n, a.ticks, a.mode) for n in a.sizes]
+    rows = []
+    for n in a.sizes:
+        try:
+            rows.append(run_floor(n, a.ticks, a.mode, timeout_s=a.timeout_s))
+        except (TimeoutError, RuntimeError) as exc:  # the children are gone; the next N runs
+            print(f"transport floor: {exc}", file=sys.stderr)
+            rows.append({"n": n, "mode": a.mode, "error": str(exc)})
     print(f"transport floor, {a.mode} mode, {a.ticks} ticks, {os.cpu_count()} CPUs")
     print(
         f"{'N':>4} {'p50 [ms]':>9} {'p99 [ms]':>9} {'misses':>7}  "
         f"{'CPU/tick [ms] plant router agent(med) all':>42} {'CPU bound [ms]':>15}"
     )
     for r in rows:
+        if "error" in r:
+            print(f"{r['n']:>4} {r['error']}")
+            continue
         c = r["cpu_ms_per_tick"]
         print(
             f"{r['n']:>4} {r['tick_p50_ms']:>9.2f} {r['tick_p99_ms']:>9.2f} {r['misses']:>7}  "
