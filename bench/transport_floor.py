@@ -3,25 +3,21 @@
     python bench/transport_floor.py [--sizes 1 3 10 30 50] [--ticks 200] [--mode peer|client]
                                     [--json PATH]
 
-bench/distributed.py measures the lockstep tick of the real swarm (the plant publishes the
-measurements of tick k, every agent's command for k comes back). How much of it is Zenoh-Python
-and the process layout, and how much the swarm's own work (protobuf, controller, integrator)?
-This runs exactly the swarm's message pattern over the same ``swarm.transport.Bus`` (Zenoh
-config, QoS, declared publishers, queue subscriptions drained on the main thread) and the keys
-of ``swarm.keys``, with echo processes: one router, one plant, N agents. Per tick the plant
-puts the N measurements (80 B) in UAV order; agent u answers its measurement with a command
-(790 B: a real Command with policy and telemetry) then a state (90 B), which its follower u+1
-reads and drops; the plant waits for the N commands (2 s deadline, as plant/plant.py; a command
-not in by then is a miss), then puts one plant state (60 B per UAV). Payloads are the tick
-('<q') and padding. The tick time here is the floor under distributed.py's; the difference is
-the swarm's computation.
+How much of bench/distributed.py's lockstep tick is Zenoh-Python and the process layout, and how
+much the swarm's own work (protobuf, controller, integrator)? A router, a plant and N agents run
+exactly the swarm's message pattern on the same ``swarm.transport.Bus`` (Zenoh config, QoS,
+declared publishers, queue subscriptions drained on the main thread, the CLI's Zenoh runtime)
+and ``swarm.keys``, and echo: per tick the plant puts N measurements (80 B) in UAV order; agent
+u answers its measurement with a command (790 B, a real Command with policy and telemetry) and
+then a state (90 B), which agent u+1 reads and drops; the plant waits for the N commands (2 s
+deadline, else a miss, as plant/plant.py) and puts one plant state (60 B per UAV). Payloads are
+the tick ('<q') and padding. distributed.py's tick minus this one is the swarm's computation.
 
-Tick time: perf_counter from before the first measurement put to the last command in, over
---ticks ticks after 20 warm-up ticks. CPU: the parent reads every process's CPU time from
-/proc (ns, see cpu_s) while the plant pauses before the first counted tick and after the last.
-CPU lower bound of the tick = all processes' CPU per tick / os.cpu_count(): the tick cannot be
-shorter even with perfect overlap (on a shared machine, the cores are not all ours).
-``--role plant|agent`` are the children's entry points (started by the parent).
+Tick: perf_counter from before the first measurement put to the last command in; --ticks ticks
+after 20 warm-up ticks. CPU: every process's, from /proc (ns, see cpu_s), read while the plant
+pauses before the first counted tick and after the last. CPU lower bound of the tick = all
+processes' CPU per tick / os.cpu_count(): no overlap makes the tick shorter (and on a shared
+machine the cores are not all ours). ``--role plant|agent``: the children (the parent starts them).
 """
 
 from __future__ import annotations
@@ -181,7 +177,8 @@ def _reap(p: subprocess.Popen, until: float) -> bool:
 def run_floor(
     n: int, ticks: int, mode: str, warmup: int = WARMUP, timeout_s: float = 300.0
 ) -> dict:
-    """One router, one echo plant and n echo agents on loopback; the floor numbers of one N."""
+    """One router, one echo plant and n echo agents on loopback; the floor numbers of one N.
+    Raises TimeoutError or RuntimeError when the run fails; no child outlives the call."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     rid, me = f"floor{n}", [sys.executable, str(Path(__file__).resolve())]
     common = ["--connect", ep, "--mode", mode, "--run-id", rid, "--timeout-s", str(timeout_s)]
@@ -189,7 +186,7 @@ def run_floor(
     env = {"ZENOH_RUNTIME": SINGLE_THREAD_RUNTIME} | dict(os.environ)
     t_end = time.monotonic() + timeout_s
     router = subprocess.Popen(swarm("router", "--listen", ep), stdout=subprocess.DEVNULL)
-    procs, agents = [router], []
+    procs, agents, ok = [router], [], False
     try:
         time.sleep(0.5)
         plant = subprocess.Popen(
@@ -224,9 +221,9 @@ def run_floor(
         per_tick = {p: (marks[1][p] - marks[0][p]) * 1e3 / ticks for p in marks[0]}
         plant_ms, router_ms = per_tick.pop("plant"), per_tick.pop("router")
         agent_ms = list(per_tick.values())
-        total = plant_ms + router_ms + sum(agent_ms)
+        total, ok = plant_ms + router_ms + sum(agent_ms), True
     finally:  # the agents exit on the plant's "done" (at worst 15 s after its exit), or SIGKILL
-        grace_end = time.monotonic() + PLANT_GONE_S + 5.0
+        grace_end = time.monotonic() + (PLANT_GONE_S + 5.0 if ok else 0.0)
         killed = sum(_reap(p, grace_end) for p in procs[1:])
         router.terminate()
         _reap(router, grace_end + 5.0)
@@ -266,20 +263,20 @@ def main() -> int:
         except (TimeoutError, RuntimeError) as exc:  # the children are gone; the next N runs
             print(f"transport floor: {exc}", file=sys.stderr)
             rows.append({"n": n, "mode": a.mode, "error": str(exc)})
-    print(f"transport floor, {a.mode} mode, {a.ticks} ticks, {os.cpu_count()} CPUs")
     print(
-        f"{'N':>4} {'p50 [ms]':>9} {'p99 [ms]':>9} {'misses':>7}  "
-        f"{'CPU/tick [ms] plant router agent(med) all':>42} {'CPU bound [ms]':>15}"
+        f"transport floor, {a.mode} mode, {a.ticks} ticks, {os.cpu_count()} CPUs; tick p50 and p99,"
     )
+    print("CPU per tick of plant, router, agent (median), all; CPU bound = all / CPUs [ms]")
+    print("      N     p50     p99  misses   plant  router   agent     all   bound")
     for r in rows:
         if "error" in r:
-            print(f"{r['n']:>4} {r['error']}")
+            print(f"{r['n']:>7} {r['error']}")
             continue
         c = r["cpu_ms_per_tick"]
+        cpu = (c["plant"], c["router"], c["agent_median"], c["total"], r["cpu_bound_ms"])
         print(
-            f"{r['n']:>4} {r['tick_p50_ms']:>9.2f} {r['tick_p99_ms']:>9.2f} {r['misses']:>7}  "
-            f"{c['plant']:>20.2f} {c['router']:>6.2f} {c['agent_median']:>10.2f} "
-            f"{c['total']:>4.1f} {r['cpu_bound_ms']:>15.2f}"
+            f"{r['n']:>7} {r['tick_p50_ms']:>7.2f} {r['tick_p99_ms']:>7.2f} {r['misses']:>7} "
+            + " ".join(f"{x:>7.2f}" for x in cpu)
         )
     if a.json:
         out = {"sizes": rows, "mode": a.mode, "ticks": a.ticks, "cpus": os.cpu_count()}
