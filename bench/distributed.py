@@ -6,8 +6,10 @@ For each fleet size N: a router, the plant and N agents on loopback, lockstep, t
 scenario (N UAVs). The plant measures each tick from publishing the measurements to the
 last command in. RSS (and USS, the memory unique to the process) of every agent is sampled
 every 0.5 s while the plant ticks (the agents exit on the summary, before the plant does).
-CPU time per tick of the plant, the router and the agents is read from /proc between ticks
-20 and K-10 (K ticks): on a shared 2-core machine it is steadier than the wall-clock tick times.
+CPU time per tick of the plant, the router and the agents is read from /proc (ns, every
+thread) between ticks 20 and K-10 (K ticks): on a shared 2-core machine it is steadier than the
+wall-clock tick times. Right after each N, the transport floor of that N (bench/transport_floor.py:
+the same processes and messages, agents that compute nothing), and the ratio of the two ticks.
 Then `swarm up paper` against `swarm sim paper`, wall time each.
 """
 
@@ -26,6 +28,8 @@ from swarm.launcher import free_port
 from swarm.launcher import swarm_cmd as swarm
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "bench"))
+from transport_floor import cpu_s, run_floor  # noqa: E402  (bench/ is not a package)
 
 
 def memory_mb(pid: int) -> tuple[float, float]:
@@ -36,15 +40,6 @@ def memory_mb(pid: int) -> tuple[float, float]:
         return float("nan"), float("nan")
     kb = {ln.split(":")[0]: int(ln.split()[1]) for ln in text.splitlines()[1:] if ":" in ln}
     return kb["Rss"] / 1024, (kb["Private_Clean"] + kb["Private_Dirty"]) / 1024
-
-
-def cpu_s(pid: int) -> float:
-    """User + system CPU seconds of a process (all its threads) from /proc."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return float("nan")
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) -> dict:
@@ -179,6 +174,7 @@ def main() -> int:
         "--mode", choices=("peer", "client"), default="peer", help="Zenoh mode of plant and agents"
     )
     ap.add_argument("--no-up", action="store_true", help="skip the swarm up / swarm sim timing")
+    ap.add_argument("--no-floor", action="store_true", help="skip the transport floor runs")
     ap.add_argument(
         "--uavs-per-agent",
         type=int,
@@ -187,21 +183,27 @@ def main() -> int:
         help="UAVs per agent process (default 1: one process per UAV, the architecture)",
     )
     a = ap.parse_args()
-    rows = [run_size(n, a.duration_s, a.mode, a.uavs_per_agent) for n in a.sizes]
+    rows = []
+    for n in a.sizes:
+        rows.append(run_size(n, a.duration_s, a.mode, a.uavs_per_agent))
+        if not a.no_floor:  # back to back: the same machine load for both
+            rows[-1]["floor"] = run_floor(n, round(a.duration_s / 0.5), a.mode)
     nan = float("nan")
     print(
         f"{'N':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "
         f"{'RSS/agent [MB]':>15} {'USS/agent [MB]':>15} {'CPU/tick [ms] plant router agent':>34}"
-        f" {'RSS/UAV [MB]':>13}"
+        f" {'RSS/UAV [MB]':>13} {'floor p50 [ms]':>15} {'tick/floor':>10}"
     )
     for r in rows:
         c = {k: nan if v is None else v for k, v in r["cpu_ms_per_tick"].items()}
+        fl = r["floor"]["tick_p50_ms"] if "floor" in r else nan
         print(
             f"{r['n']:>4} {r['tick_p50_ms']:>14.2f} {r['tick_p99_ms']:>14.2f} "
             f"{r['command_misses']:>7} "
             f"{r['rss_mb_max'] or nan:>15.1f} {r['uss_mb_max'] or nan:>15.1f} "
             f"{c['plant']:>16.2f} {c['router']:>6.2f} {c['agent_median']:>5.2f}"
             f" {r['rss_mb_per_uav'] or nan:>13.1f}"
+            f" {fl:>15.2f} {r['tick_p50_ms'] / fl:>10.2f}"
         )
     out = {
         "sizes": rows,
