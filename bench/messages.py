@@ -6,8 +6,10 @@ For each of the messages a tick moves (Measurement, Command with policy and tele
 AgentState, PlantState of 50 UAVs): microseconds per call of ``encode`` (unchecked, as the hot
 paths send), protobuf's parse alone, the field checks of :mod:`swarm.message_checks`, the same
 checks by walking ``ListFields()`` and the descriptors on every message (the previous
-implementation, kept here as the reference), and the whole ``decode`` (CRC, parse, checks).
-The best of 5 repeats each: the machine is shared.
+implementation, kept here as the reference), and the whole ``decode`` (CRC, parse, checks):
+the best of 5 repeats each (the machine is shared). Last, the decode right after 1 ms of sleep,
+as a process of the swarm runs it (it wakes for each message): on this 2-core VM that call is
+about 10x slower than in a hot loop (the median of 300).
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import statistics
 import sys
+import time
 import timeit
 from pathlib import Path
 
@@ -71,6 +75,18 @@ def per_call_us(fn, number: int) -> float:
     return min(timeit.repeat(fn, number=number, repeat=5)) / number * 1e6
 
 
+def after_idle_us(fn, idle_s: float = 1e-3, samples: int = 300) -> float:
+    """Median time of one call right after the thread slept ``idle_s``: a process of the swarm
+    runs each tick's code just after waking up, with caches a halted CPU lost."""
+    times = []
+    for _ in range(samples):
+        time.sleep(idle_s)
+        t = time.perf_counter_ns()
+        fn()
+        times.append(time.perf_counter_ns() - t)
+    return statistics.median(times) * 1e-3
+
+
 def measure(name: str, m, number: int) -> dict:
     cls = type(m)
     wire = msg.encode(m)
@@ -84,6 +100,7 @@ def measure(name: str, m, number: int) -> dict:
         "check_us": per_call_us(lambda: first_problem(m), number),
         "walk_check_us": per_call_us(lambda: walk_check(m), number),
         "decode_us": per_call_us(lambda: msg.decode(cls, wire), number),
+        "decode_after_idle_us": after_idle_us(lambda: msg.decode(cls, wire)),
     }
 
 
@@ -101,13 +118,14 @@ def main() -> int:
         ("PlantState (50 UAVs)", plant_state(50)),
     ]
     rows = [measure(name, m, a.number) for name, m in cases]
-    print(f"{'message':30} {'bytes':>6} {'encode':>7} {'parse':>7} {'check':>7} "
-          f"{'walk':>7} {'ratio':>6} {'decode':>7}   [us per call]")  # fmt: skip
+    print(f"{'message':30} {'bytes':>6} {'encode':>7} {'parse':>7} {'check':>7} {'walk':>7} "
+          f"{'ratio':>6} {'decode':>7} {'idle 1ms+decode':>16}   [us per call]")  # fmt: skip
     for r in rows:
         print(
             f"{r['message']:30} {r['bytes']:>6} {r['encode_us']:>7.2f} {r['parse_us']:>7.2f} "
             f"{r['check_us']:>7.2f} {r['walk_check_us']:>7.2f} "
             f"{r['walk_check_us'] / r['check_us']:>5.1f}x {r['decode_us']:>7.2f}"
+            f" {r['decode_after_idle_us']:>16.2f}"
         )
     if a.json:
         a.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")
