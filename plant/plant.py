@@ -221,6 +221,7 @@ class Plant:
                     self.world.add(uid, pose)
                     joined.append(uid)
                     changed = True
+                    log.info("UAV %d flies from tick %d", uid, self.tick)
             if adds:
                 self.pending_add.clear()
             links = self.chain.links()

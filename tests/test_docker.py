@@ -303,9 +303,10 @@ def _crash(container: str) -> None:
 
 
 def test_scaling_and_crash_restart(project):
-    # Real time (3x, ~70 s): long enough to scale the swarm while it flies, and for the
-    # survivors to re-link and converge afterwards.
-    p = project(SWARM_MIN_AGENTS="4", SWARM_REALTIME="1", SWARM_SPEED="3")
+    # Real time (2x, 100 s): long enough to scale the swarm while it flies, and for the
+    # survivors to re-link and converge afterwards. At 3x (67 s) a loaded CI machine once
+    # rejoined the crashed follower so late that it ended 650 m off (alone: converged).
+    p = project(SWARM_MIN_AGENTS="4", SWARM_REALTIME="1", SWARM_SPEED="2")
     try:
         p.compose("up", "-d", "--no-build", "--scale", "follower=3", timeout=600)
         plant = p.containers("plant")[0]
@@ -351,10 +352,13 @@ def test_scaling_and_crash_restart(project):
             for u in summary["uavs"]
             if u["id"] in survivors
         }
+        timeline = re.findall(r"UAV \d+ (?:flies from|departed at) tick \d+", logs)
         print(f"\nscaling run: joins {summary['joins']}, departures {summary['departures']}, "
-              f"survivors (final, 2nd-half RMS) [m] {errors}")  # fmt: skip
+              f"survivors (final, 2nd-half RMS) [m] {errors}; {timeline}")  # fmt: skip
         for uav, (final, rms) in errors.items():
-            assert final < RELINKED_M or final < min(rms, CLOSING_M), f"UAV {uav}: {errors}"
+            assert final < RELINKED_M or final < min(rms, CLOSING_M), (
+                f"UAV {uav}: {errors}; {timeline}"
+            )
     finally:
         p.down()
     assert p.leftovers() == {"containers": [], "networks": [], "volumes": []}
