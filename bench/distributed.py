@@ -28,6 +28,7 @@ from swarm.launcher import free_port
 from swarm.launcher import swarm_cmd as swarm
 
 ROOT = Path(__file__).resolve().parents[1]
+PAPER_DT_S = 0.5  # the paper scenario's tick
 sys.path.insert(0, str(ROOT / "bench"))
 from transport_floor import cpu_s, run_floor  # noqa: E402  (bench/ is not a package)
 
@@ -105,7 +106,7 @@ def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) 
             if m[0] == m[0]:  # not NaN (the process may just have exited)
                 last_mem[a.pid] = m
 
-    ticks = round(duration_s / 0.5)  # the paper scenario's dt_s
+    ticks = round(duration_s / PAPER_DT_S)
     marks = []  # (tick, {process: cpu s}): the first mark at tick >= 20, the last <= K - 10
     summary = None
     for line in plant.stdout:
@@ -187,7 +188,7 @@ def main() -> int:
     for n in a.sizes:
         rows.append(run_size(n, a.duration_s, a.mode, a.uavs_per_agent))
         if not a.no_floor:  # back to back: the same machine load for both
-            rows[-1]["floor"] = run_floor(n, round(a.duration_s / 0.5), a.mode)
+            rows[-1]["floor"] = run_floor(n, round(a.duration_s / PAPER_DT_S), a.mode)
     nan = float("nan")
     print(
         f"{'N':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "

@@ -31,7 +31,7 @@ import numpy as np
 
 from swarm.command_hold import NO_POLICY, Policy
 from swarm.config import Scenario
-from swarm.errors import discrete_error_model, tracking_error
+from swarm.errors import discrete_error_model, input_at, tracking_error
 from swarm.mpc import (
     MpcProblem,
     MpcWeights,
@@ -155,7 +155,7 @@ class Controller:
         d_hat, e, u_c, u_d, v_r, w_r = self._pending
         self._pending = None
         if applied is not None:
-            u_c = np.array([v_r * math.cos(e[2]) - applied[0], w_r - applied[1]])
+            u_c = input_at(v_r, w_r, e, *applied)
             self.u_prev = u_c - u_d  # the MPC input this applied input corresponds to
         if self.observer is not None:
             self.observer.advance(d_hat, e, u_c, v_r, w_r)
@@ -181,7 +181,7 @@ class Controller:
             _, e, _, _, v_r, w_r = self._pending
             self._pending = None
             if applied is not None:
-                self.u_prev = np.array([v_r * math.cos(e[2]) - applied[0], w_r - applied[1]])
+                self.u_prev = input_at(v_r, w_r, e, *applied)
             if self.observer is not None:
                 self.observer.z = None
             return
@@ -199,7 +199,7 @@ class Controller:
                 flown = plan[min(i, len(plan) - 1)]
             else:
                 flown = (v_r * math.cos(e[2]) - u_c[0], w_r - u_c[1])  # a hold
-            u_c = np.array([v_r * math.cos(e[2]) - flown[0], w_r - flown[1]])
+            u_c = input_at(v_r, w_r, e, flown[0], flown[1])
             if self.observer is not None:
                 d_hat = self.observer.estimate(e)
                 self.observer.advance(d_hat, e, u_c, v_r, w_r)
@@ -259,7 +259,7 @@ class Controller:
         v_sat = min(max(v, v_min), v_max)
         w_sat = min(max(w, -w_max), w_max)
         if v_sat != v or w_sat != w:  # the observer must see the input actually applied
-            u_c = np.array([v_r * math.cos(e[2]) - v_sat, w_r - w_sat])
+            u_c = input_at(v_r, w_r, e, v_sat, w_sat)
         self._pending = (d_hat, e, u_c, u_d, v_r, w_r)
         self.u_prev = u
         plan = self._last_plan = self._plan(qp, e, u, u_c, u_d, v_r, w_r, preview)
@@ -278,7 +278,7 @@ class Controller:
             if len(self._gains) >= 16:
                 self._gains.clear()
             k = self._gains[key] = self.policy_gain(v_r, w_r)
-            k.setflags(write=False)  # shared by the policy samples of several ticks
+            k.setflags(write=False)  # the cache's: the policies copy it
         return k
 
     def policy_gain(self, v_r: float, w_r: float) -> np.ndarray:

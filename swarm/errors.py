@@ -52,7 +52,14 @@ def input_from_speeds(
     ref: np.ndarray, e: np.ndarray, v_mps: float, omega_radps: float
 ) -> np.ndarray:
     """Error-model input u = [v_r cos(theta_e) - v, omega_r - omega] (eq 3). Shape (2,)."""
-    return np.array([ref[3] * math.cos(e[2]) - v_mps, ref[4] - omega_radps])
+    return input_at(ref[3], ref[4], e, v_mps, omega_radps)
+
+
+def input_at(
+    v_r: float, omega_r: float, e: np.ndarray, v_mps: float, omega_radps: float
+) -> np.ndarray:
+    """:func:`input_from_speeds` at reference speeds v_r [m/s], omega_r [rad/s]. Shape (2,)."""
+    return np.array([v_r * math.cos(e[2]) - v_mps, omega_r - omega_radps])
 
 
 def speeds_from_input(ref: np.ndarray, e: np.ndarray, u: np.ndarray) -> tuple[float, float]:
