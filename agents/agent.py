@@ -25,6 +25,7 @@ from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
 from swarm.controller import Controller
+from swarm.cpu_latency import cpu_latency_request
 from swarm.faults import injector_from_args, parse_rules
 from swarm.pdnn import solve_with_trajectory
 from swarm.pilot import Pilot
@@ -309,7 +310,8 @@ def serve(args: argparse.Namespace) -> int:
 def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
     try:
-        return serve(args)
+        with cpu_latency_request(getattr(args, "cpu_latency_us", None), who="swarm agent"):
+            return serve(args)
     except (TransportError, JoinFailed, keys.InvalidKeyError) as exc:
         print(f"swarm agent: error: {exc}", file=sys.stderr)
         return 2

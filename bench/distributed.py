@@ -10,7 +10,10 @@ CPU time per tick of the plant, the router and the agents is read from /proc (ns
 thread) between ticks 20 and K-10 (K ticks): on a shared 2-core machine it is steadier than the
 wall-clock tick times. Right after each N, the transport floor of that N (bench/transport_floor.py:
 the same processes and messages, agents that compute nothing), and the ratio of the two ticks.
-Then `swarm up paper` against `swarm sim paper`, wall time each.
+Each N runs twice by default (``--cpu-latency both``): as is, then with this process holding a
+CPU wake-up latency request of 0 us (``swarm.cpu_latency``, what ``--cpu-latency-us 0`` does in
+the swarm): the idle cores poll instead of halting, and each thread wakes warm.
+Then `swarm up paper` against `swarm sim paper`, wall time each (and with the request).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import sys
 import time
 from pathlib import Path
 
+from swarm.cpu_latency import cpu_latency_request
 from swarm.launcher import free_port
 from swarm.launcher import swarm_cmd as swarm
 
@@ -183,23 +187,35 @@ def main() -> int:
         metavar="M",
         help="UAVs per agent process (default 1: one process per UAV, the architecture)",
     )
+    ap.add_argument(
+        "--cpu-latency",
+        choices=("off", "on", "both"),
+        default="both",
+        help="run each N without (off) and/or with (on) a PM QoS request of 0 us held by this "
+        "process (swarm --cpu-latency-us 0: idle cores poll; needs root), default both",
+    )
     a = ap.parse_args()
+    settings = {"off": [None], "on": [0], "both": [None, 0]}[a.cpu_latency]
     rows = []
     for n in a.sizes:
-        rows.append(run_size(n, a.duration_s, a.mode, a.uavs_per_agent))
-        if not a.no_floor:  # back to back: the same machine load for both
-            rows[-1]["floor"] = run_floor(n, round(a.duration_s / PAPER_DT_S), a.mode)
+        for latency_us in settings:  # back to back: the same machine load for all
+            with cpu_latency_request(latency_us, who="bench") as held:
+                rows.append(run_size(n, a.duration_s, a.mode, a.uavs_per_agent))
+                if not a.no_floor:
+                    rows[-1]["floor"] = run_floor(n, round(a.duration_s / PAPER_DT_S), a.mode)
+            rows[-1]["cpu_latency_us"] = latency_us if held else None
     nan = float("nan")
     print(
-        f"{'N':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "
+        f"{'N':>4} {'lat':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "
         f"{'RSS/agent [MB]':>15} {'USS/agent [MB]':>15} {'CPU/tick [ms] plant router agent':>34}"
         f" {'RSS/UAV [MB]':>13} {'floor p50 [ms]':>15} {'tick/floor':>10}"
     )
     for r in rows:
         c = {k: nan if v is None else v for k, v in r["cpu_ms_per_tick"].items()}
         fl = r["floor"]["tick_p50_ms"] if "floor" in r else nan
+        lat = "-" if r["cpu_latency_us"] is None else str(r["cpu_latency_us"])
         print(
-            f"{r['n']:>4} {r['tick_p50_ms']:>14.2f} {r['tick_p99_ms']:>14.2f} "
+            f"{r['n']:>4} {lat:>4} {r['tick_p50_ms']:>14.2f} {r['tick_p99_ms']:>14.2f} "
             f"{r['command_misses']:>7} "
             f"{r['rss_mb_max'] or nan:>15.1f} {r['uss_mb_max'] or nan:>15.1f} "
             f"{c['plant']:>16.2f} {c['router']:>6.2f} {c['agent_median']:>5.2f}"
@@ -214,12 +230,13 @@ def main() -> int:
     }
     if not a.no_up:
         up = timed(swarm("up", "paper", "--no-record"))
+        up_lat = timed(swarm("up", "paper", "--no-record", "--cpu-latency-us", "0"))
         sim = timed(swarm("sim", "paper", "--no-record", "--quiet"))
         print(
-            f"paper scenario: swarm up {up:.2f} s wall (incl. process start), "
-            f"swarm sim {sim:.2f} s, ratio {up / sim:.2f}"
+            f"paper scenario: swarm up {up:.2f} s wall (incl. process start; "
+            f"{up_lat:.2f} s with --cpu-latency-us 0), swarm sim {sim:.2f} s, ratio {up / sim:.2f}"
         )
-        out.update(up_wall_s=up, sim_wall_s=sim, up_over_sim=up / sim)
+        out.update(up_wall_s=up, up_latency_0_wall_s=up_lat, sim_wall_s=sim, up_over_sim=up / sim)
     if a.json:
         a.json.write_text(json.dumps(out, indent=2) + "\n")
     return 0

@@ -27,6 +27,7 @@ from swarm import config as cfg
 from swarm import keys
 from swarm import messages as msg
 from swarm.command_hold import CommandHold, in_envelope
+from swarm.cpu_latency import cpu_latency_request
 from swarm.faults import injector_from_args, safe_mode_settings
 from swarm.metrics import RunSummary, min_separation, uav_metrics
 from swarm.proto import swarm_pb2 as pb
@@ -590,7 +591,8 @@ def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
     sc = cfg.load(args.scenario, args.overrides)
     try:
-        return serve(args, sc)
+        with cpu_latency_request(getattr(args, "cpu_latency_us", None), who="swarm plant"):
+            return serve(args, sc)
     except (TransportError, keys.InvalidKeyError) as exc:
         print(f"swarm plant: error: {exc}", file=sys.stderr)
         return 2

@@ -114,6 +114,18 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_cpu_latency(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--cpu-latency-us",
+        type=_count(0, 2_000_000_000),
+        default=_env("SWARM_CPU_LATENCY_US"),  # a string default goes through ``type`` too
+        metavar="US",
+        help="hold a Linux PM QoS request that no core idles deeper than this to wake "
+        "(/dev/cpu_dma_latency, needs root; 0: idle cores poll): shorter lockstep ticks for "
+        "idle power (README 'Measured performance') [env SWARM_CPU_LATENCY_US, default none]",
+    )
+
+
 def _add_timebase(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--realtime",
@@ -194,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--timeout", type=_positive_float, default=600.0, help="give up after this many seconds"
     )
+    _add_cpu_latency(p)
     _add_faults(p)
 
     p = sub.add_parser("plant", help="the plant process: true states, disturbances, clock")
@@ -228,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--trajectory", type=Path, metavar="PATH", help="write true states to .npz")
     p.add_argument("--progress", action="store_true", help="print PROGRESS lines (for swarm up)")
+    _add_cpu_latency(p)
     _add_faults(p)
 
     p = sub.add_parser("agent", help="one UAV's controller process")
@@ -247,6 +261,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--join-timeout", type=_positive_float, default=120.0, help="seconds to find the plant"
     )
+    _add_cpu_latency(p)
     _add_zenoh(p)
     _add_faults(p)
 

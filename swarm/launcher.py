@@ -26,6 +26,7 @@ from pathlib import Path
 
 from swarm import config as cfg
 from swarm.chaos import ChaosAction, chaos_of_scenario, parse_chaos
+from swarm.cpu_latency import cpu_latency_request
 from swarm.metrics import RunSummary, UavMetrics, format_table
 from swarm.progress import Progress
 
@@ -313,9 +314,12 @@ def main(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     launcher = Launcher(args)
     rc = 1
+    # One request per machine holds for every child (the limit is machine-wide).
+    latency = cpu_latency_request(getattr(args, "cpu_latency_us", None), who="swarm up")
     try:
-        launcher.start_all()
-        rc = launcher.wait()
+        with latency:
+            launcher.start_all()
+            rc = launcher.wait()
     except RuntimeError as exc:
         print(f"swarm up: {exc}", file=sys.stderr)
     except KeyboardInterrupt:
