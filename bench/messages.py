@@ -26,6 +26,7 @@ from pathlib import Path
 from google.protobuf.descriptor import FieldDescriptor
 
 from swarm import messages as msg
+from swarm.cpu_latency import cpu_latency_request
 from swarm.message_checks import first_problem
 from swarm.message_examples import example
 
@@ -118,14 +119,22 @@ def main() -> int:
         ("PlantState (50 UAVs)", plant_state(50)),
     ]
     rows = [measure(name, m, a.number) for name, m in cases]
+    with cpu_latency_request(0, who="bench") as held:  # the idle cores poll: a warm wake
+        for r, (_name, m) in zip(rows, cases, strict=True):
+            wire = msg.encode(m)
+            r["decode_after_idle_cpu_latency_0_us"] = (
+                after_idle_us(lambda: msg.decode(type(m), wire)) if held else None  # noqa: B023
+            )
     print(f"{'message':30} {'bytes':>6} {'encode':>7} {'parse':>7} {'check':>7} {'walk':>7} "
-          f"{'ratio':>6} {'decode':>7} {'idle 1ms+decode':>16}   [us per call]")  # fmt: skip
+          f"{'ratio':>6} {'decode':>7} {'idle 1ms+decode':>16} {'same, PM QoS 0':>15}"
+          "   [us per call]")  # fmt: skip
     for r in rows:
         print(
             f"{r['message']:30} {r['bytes']:>6} {r['encode_us']:>7.2f} {r['parse_us']:>7.2f} "
             f"{r['check_us']:>7.2f} {r['walk_check_us']:>7.2f} "
             f"{r['walk_check_us'] / r['check_us']:>5.1f}x {r['decode_us']:>7.2f}"
             f" {r['decode_after_idle_us']:>16.2f}"
+            f" {r['decode_after_idle_cpu_latency_0_us'] or float('nan'):>15.2f}"
         )
     if a.json:
         a.json.write_text(json.dumps({"rows": rows}, indent=2) + "\n")

@@ -309,7 +309,9 @@ class Controller:
         e_pred, u_cs = np.empty((m, 3)), np.empty((m, 2))
         policy_rollout_nb(qp.x[: 2 * n_c].reshape(-1, 2), e, u, u_c, u_d, d_hat, v_r, w_r, refs,
                           self.weights.dt_s, e_pred, u_cs)  # fmt: skip
-        gains = np.array([self._cached_gain(float(r[3]), float(r[4])) for r in refs])
+        gains = np.empty((m, 2, 3))
+        for i, (v, w) in enumerate(refs[:, 3:5].tolist()):
+            gains[i] = self._cached_gain(v, w)
         return Policy(refs, e_pred, u_cs, gains)
 
     def _plan(self, qp: QPResult, e, u, u_c, u_d, v_r: float, w_r: float, preview) -> np.ndarray:

@@ -26,6 +26,7 @@ Pure python: no zenoh import (zenoh accepts these strings as key expressions).
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 from enum import StrEnum
@@ -137,6 +138,13 @@ def _topic(topic: Topic | str) -> Topic:
 
 def key(run_id: str, topic: Topic | str, uav_id: int | None = None) -> str:
     """The key of `topic` in run `run_id`; `uav_id` is required exactly for per-UAV topics."""
+    try:
+        return _cached_key(run_id, topic, uav_id)
+    except TypeError:  # an unhashable argument: validated (and refused) uncached
+        return _key(run_id, topic, uav_id)
+
+
+def _key(run_id: str, topic: Topic | str, uav_id: int | None = None) -> str:
     run = validate_run_id(run_id)
     topic = _topic(topic)
     if topic in _PER_UAV:
@@ -149,6 +157,11 @@ def key(run_id: str, topic: Topic | str, uav_id: int | None = None) -> str:
     if uav_id is not None:
         raise InvalidKeyError(f"topic {topic.value!r} takes no UAV id (got {uav_id!r})")
     return f"{PREFIX}/{run}/{topic.value}"
+
+
+# The plant and every agent build the same few keys every tick (validation and formatting
+# were 3 % of an agent's Python per tick, py-spy). typed: True must not hit the entry of 1.
+_cached_key = functools.lru_cache(maxsize=4096, typed=True)(_key)
 
 
 def measurement_key(run_id: str, uav_id: int) -> str:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from swarm.errors import discrete_error_model
+from swarm.jit import njit
 
 PAPER_GAIN = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
@@ -51,14 +52,44 @@ class DisturbanceObserver:
         """
         if self.z is None:
             self.z = -self.gain @ e
-        return np.clip(self.z + self.gain @ e, -self.d_hat_max, self.d_hat_max)
+        return estimate_nb(self.z, self.gain, np.asarray(e, dtype=float), self.d_hat_max)
 
     def advance(
         self, d_hat: np.ndarray, e: np.ndarray, u_c: np.ndarray, v_r: float, omega_r: float
     ) -> None:
         """z(k+1) from d_hat(k) (2,), e(k) (3,), the applied input u_c(k) (2,) (eq 28)."""
-        a_bar, b_bar = discrete_error_model(float(v_r), float(omega_r), self.dt_s)
-        self.z = self._i_minus_lbd @ d_hat - self.gain @ (a_bar @ e + b_bar @ u_c)
+        self.z = advance_nb(self._i_minus_lbd, self.gain, np.asarray(d_hat, dtype=float),
+                            np.asarray(e, dtype=float), np.asarray(u_c, dtype=float),
+                            float(v_r), float(omega_r), self.dt_s)  # fmt: skip
+
+
+# The observer's two steps as compiled kernels: a controller step calls each once, and in the
+# swarm's processes their numpy form (six small products and a clip) cost 14 % of an agent's
+# Python per tick (py-spy, N = 3), the calls more than the arithmetic.
+@njit(export="f8[::1](f8[:], f8[:, :], f8[:], f8[:])")
+def estimate_nb(z, gain, e, d_hat_max):
+    """Eq 27: d_hat = clip(z + L e, -d_hat_max, d_hat_max). z (2,), L (2, 3), e (3,)."""
+    out = np.empty(2)
+    for i in range(2):
+        d = z[i] + (gain[i, 0] * e[0] + gain[i, 1] * e[1] + gain[i, 2] * e[2])
+        out[i] = min(max(d, -d_hat_max[i]), d_hat_max[i])
+    return out
+
+
+@njit(export="f8[::1](f8[:, :], f8[:, :], f8[:], f8[:], f8[:], f8, f8, f8)")
+def advance_nb(i_minus_lbd, gain, d_hat, e, u_c, v_r, omega_r, dt_s):
+    """Eq 28: z(k+1) = (I - L B_bar) d_hat - L (A_bar e + B_bar u_c), with A_bar, B_bar of
+    :func:`swarm.errors.discrete_error_model` written out (A_bar = I + dt [[0, w, 0],
+    [-w, 0, v], [0, 0, 0]], B_bar = dt [[1, 0], [0, 0], [0, 1]])."""
+    s0 = e[0] + dt_s * omega_r * e[1] + dt_s * u_c[0]
+    s1 = -dt_s * omega_r * e[0] + e[1] + dt_s * v_r * e[2]
+    s2 = e[2] + dt_s * u_c[1]
+    out = np.empty(2)
+    for i in range(2):
+        out[i] = (i_minus_lbd[i, 0] * d_hat[0] + i_minus_lbd[i, 1] * d_hat[1]) - (
+            gain[i, 0] * s0 + gain[i, 1] * s1 + gain[i, 2] * s2
+        )
+    return out
 
 
 def compensation(d_hat: np.ndarray) -> np.ndarray:

@@ -193,3 +193,12 @@ def test_no_zenoh_import_in_pure_modules() -> None:
             elif isinstance(node, ast.ImportFrom) and node.module:
                 imported.add(node.module.split(".")[0])
         assert not imported & {"zenoh", "rerun", "mcap", "mcap_protobuf"}, (name, imported)
+
+
+def test_the_key_cache_keeps_refusing_what_it_refused():
+    """Keys are cached; a cached 1 must not let True through, nor an unhashable run id crash."""
+    assert keys.command_key("cache-run", 1) == "swarm/cache-run/uav/1/command"
+    with pytest.raises(keys.InvalidKeyError, match="invalid UAV id True"):
+        keys.command_key("cache-run", True)
+    with pytest.raises(keys.InvalidKeyError, match="invalid run id"):
+        keys.key(["cache-run"], keys.Topic.COMMAND, 1)

@@ -33,3 +33,39 @@ def test_estimate_is_clipped_and_compensation_is_minus_identity():
     obs.estimate(np.zeros(3))
     assert np.allclose(obs.estimate(np.array([5.0, 0.0, -5.0])), [0.2, -0.1])
     assert np.allclose(compensation(np.array([0.3, -0.2])), [-0.3, 0.2])
+
+
+def test_kernels_match_eq_27_and_28_as_matrix_products():
+    """The compiled steps against eq 27-28 written with the matrices of the error model, for a
+    general gain L (no zeros) and random states."""
+    rng = np.random.default_rng(7)
+    dt = 0.5
+    gain = rng.normal(size=(2, 3))
+    d_max = np.array([0.3, 0.2])
+    obs = DisturbanceObserver(gain, dt, d_max)
+    for _ in range(50):
+        z, e, u_c, d_hat = (
+            rng.normal(size=2),
+            rng.normal(size=3),
+            rng.normal(size=2),
+            rng.normal(size=2),
+        )
+        v_r, w_r = rng.uniform(0, 20), rng.uniform(-0.5, 0.5)
+        obs.z = z
+        want = np.clip(z + gain @ e, -d_max, d_max)
+        assert np.allclose(obs.estimate(e), want, rtol=1e-14, atol=1e-15)
+        a, b = discrete_error_model(v_r, w_r, dt)
+        want = (np.eye(2) - gain @ b) @ d_hat - gain @ (a @ e + b @ u_c)
+        obs.advance(d_hat, e, u_c, v_r, w_r)
+        assert np.allclose(obs.z, want, rtol=1e-13, atol=1e-14)
+
+
+def test_advance_by_hand_for_the_paper_gain():
+    """One step of eq 28 worked by hand: L = [[1, 0, 0], [0, 0, 1]], dt = 0.5, v_r = 2,
+    w_r = 0.1, e = (1, 2, 0.5), u_c = (0.2, -0.4), d_hat = (0.3, -0.1).
+    A_bar e = (1 + 0.05 * 2, 2 - 0.05 * 1 + 1 * 0.5, 0.5) = (1.1, 2.45, 0.5);
+    B_bar u_c = (0.1, 0, -0.2); L B_bar = 0.5 I, so z = 0.5 d_hat - (1.2, 0.3)
+    = (0.15 - 1.2, -0.05 - 0.3) = (-1.05, -0.35)."""
+    obs = DisturbanceObserver(PAPER_GAIN, 0.5, np.full(2, 10.0))
+    obs.advance(np.array([0.3, -0.1]), np.array([1.0, 2.0, 0.5]), np.array([0.2, -0.4]), 2.0, 0.1)
+    assert np.allclose(obs.z, [-1.05, -0.35], rtol=0, atol=1e-15)
