@@ -317,7 +317,13 @@ def main(args: argparse.Namespace) -> int:
     # One request per machine holds for every child (the limit is machine-wide).
     latency = cpu_latency_request(getattr(args, "cpu_latency_us", None), who="swarm up")
     try:
-        with latency:
+        with latency as held:
+            if held:
+                print(
+                    f"swarm up: idle cores wake within {args.cpu_latency_us} us for this run "
+                    "(a PM QoS request on /dev/cpu_dma_latency)",
+                    file=sys.stderr,
+                )
             launcher.start_all()
             rc = launcher.wait()
     except RuntimeError as exc:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import struct
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -102,3 +104,27 @@ def test_cli_rejects_a_bad_value_with_the_range(argv, env):
     )
     assert out.returncode == 2
     assert "--cpu-latency-us" in out.stderr and "[0, 2000000000]" in out.stderr
+
+
+@pytest.mark.zenoh
+def test_swarm_up_holds_the_request_for_its_run_and_releases_it(tmp_path):
+    """`swarm up --cpu-latency-us 0`: as root the machine's limit reads 0 while the swarm flies
+    and what it was once it is done; without the permission the run completes with a warning."""
+    from conftest import start
+
+    root = os.geteuid() == 0 and DEVICE.exists()
+    before = current_us() if root else None
+    out = tmp_path / "up.json"
+    proc = start("up", "paper", "--no-record", "--cpu-latency-us", "0", "--json", str(out))
+    seen = set()
+    while proc.poll() is None and root:
+        seen.add(current_us())
+        time.sleep(0.02)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-3000:]
+    assert len(json.loads(out.read_text())["uavs"]) == 3
+    if root:
+        assert 0 in seen and "idle cores wake within 0 us" in err
+        assert current_us() == before
+    else:
+        assert "--cpu-latency-us 0 not applied" in err
