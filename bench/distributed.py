@@ -13,6 +13,8 @@ the same processes and messages, agents that compute nothing), and the ratio of 
 Each N runs twice by default (``--cpu-latency both``): as is, then with this process holding a
 CPU wake-up latency request of 0 us (``swarm.cpu_latency``, what ``--cpu-latency-us 0`` does in
 the swarm): the idle cores poll instead of halting, and each thread wakes warm.
+With ``--repeats R`` every N and setting runs R times, interleaved, and a second table gives
+the median and the range of the R tick p50s (one run's p50 moves by 10-20 % on this machine).
 Then `swarm up paper` against `swarm sim paper`, wall time each (and with the request).
 """
 
@@ -168,6 +170,26 @@ def timed(cmd: list[str]) -> float:
     return time.perf_counter() - t
 
 
+def summarize(rows: list[dict], sizes: list[int], settings: list[int | None]) -> list[dict]:
+    """The median and range of the tick p50 over the repeats of each N and setting; printed."""
+    out = []
+    print(f"{'N':>4} {'lat':>4} {'median of the tick p50s [ms]':>29} {'range [ms]':>14}")
+    for n in sizes:
+        for req in settings:
+            p50 = sorted(
+                r["tick_p50_ms"] for r in rows
+                if r["n"] == n and r["cpu_latency_requested_us"] == req
+            )  # fmt: skip
+            med = statistics.median(p50)
+            lat = "-" if req is None else str(req)
+            print(f"{n:>4} {lat:>4} {med:>29.2f} {p50[0]:>7.2f}-{p50[-1]:<6.2f} ({len(p50)} runs)")
+            out.append(
+                {"n": n, "cpu_latency_requested_us": req, "runs": len(p50),
+                 "tick_p50_ms_median": med, "tick_p50_ms_range": [p50[0], p50[-1]]}
+            )  # fmt: skip
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -194,16 +216,29 @@ def main() -> int:
         help="run each N without (off) and/or with (on) a PM QoS request of 0 us held by this "
         "process (swarm --cpu-latency-us 0: idle cores poll; needs root), default both",
     )
+    ap.add_argument(
+        "--repeats",
+        type=int,
+        default=1,
+        metavar="R",
+        help="run each N and setting R times, interleaved, and add the median tick of the R "
+        "runs (the machine is shared: one run's p50 moves by 10-20 %%)",
+    )
     a = ap.parse_args()
     settings = {"off": [None], "on": [0], "both": [None, 0]}[a.cpu_latency]
     rows = []
     for n in a.sizes:
-        for latency_us in settings:  # back to back: the same machine load for all
-            with cpu_latency_request(latency_us, who="bench") as held:
-                rows.append(run_size(n, a.duration_s, a.mode, a.uavs_per_agent))
-                if not a.no_floor:
-                    rows[-1]["floor"] = run_floor(n, round(a.duration_s / PAPER_DT_S), a.mode)
-            rows[-1]["cpu_latency_us"] = latency_us if held else None
+        for rep in range(a.repeats):
+            for latency_us in settings:  # back to back: the same machine load for all
+                with cpu_latency_request(latency_us, who="bench") as held:
+                    rows.append(run_size(n, a.duration_s, a.mode, a.uavs_per_agent))
+                    if not a.no_floor:
+                        rows[-1]["floor"] = run_floor(n, round(a.duration_s / PAPER_DT_S), a.mode)
+                rows[-1].update(
+                    cpu_latency_requested_us=latency_us,
+                    cpu_latency_us=latency_us if held else None,
+                    repeat=rep,
+                )
     nan = float("nan")
     print(
         f"{'N':>4} {'lat':>4} {'tick p50 [ms]':>14} {'tick p99 [ms]':>14} {'misses':>7} "
@@ -222,8 +257,10 @@ def main() -> int:
             f" {r['rss_mb_per_uav'] or nan:>13.1f}"
             f" {fl:>15.2f} {r['tick_p50_ms'] / fl:>10.2f}"
         )
+    medians = summarize(rows, a.sizes, settings) if a.repeats > 1 else []
     out = {
         "sizes": rows,
+        "medians": medians,
         "mode": a.mode,
         "uavs_per_agent": a.uavs_per_agent,
         "cpus": os.cpu_count(),
