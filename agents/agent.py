@@ -310,7 +310,7 @@ def serve(args: argparse.Namespace) -> int:
 def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
     try:
-        with cpu_latency_request(getattr(args, "cpu_latency_us", None), who="swarm agent"):
+        with cpu_latency_request(args.cpu_latency_us, who="swarm agent"):
             return serve(args)
     except (TransportError, JoinFailed, keys.InvalidKeyError) as exc:
         print(f"swarm agent: error: {exc}", file=sys.stderr)

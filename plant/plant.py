@@ -591,7 +591,7 @@ def main(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
     sc = cfg.load(args.scenario, args.overrides)
     try:
-        with cpu_latency_request(getattr(args, "cpu_latency_us", None), who="swarm plant"):
+        with cpu_latency_request(args.cpu_latency_us, who="swarm plant"):
             return serve(args, sc)
     except (TransportError, keys.InvalidKeyError) as exc:
         print(f"swarm plant: error: {exc}", file=sys.stderr)

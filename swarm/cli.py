@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from swarm.config import ConfigError
+from swarm.cpu_latency import MAX_US
 
 EXIT_USAGE = 2
 
@@ -117,7 +118,7 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
 def _add_cpu_latency(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--cpu-latency-us",
-        type=_count(0, 2_000_000_000),
+        type=_count(0, MAX_US),
         default=_env("SWARM_CPU_LATENCY_US"),  # a string default goes through ``type`` too
         metavar="US",
         help="hold a Linux PM QoS request that no core idles deeper than this to wake "

@@ -315,7 +315,7 @@ def main(args: argparse.Namespace) -> int:
     launcher = Launcher(args)
     rc = 1
     # One request per machine holds for every child (the limit is machine-wide).
-    latency = cpu_latency_request(getattr(args, "cpu_latency_us", None), who="swarm up")
+    latency = cpu_latency_request(args.cpu_latency_us, who="swarm up")
     try:
         with latency as held:
             if held:

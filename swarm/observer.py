@@ -69,27 +69,14 @@ class DisturbanceObserver:
 @njit(export="f8[::1](f8[:], f8[:, :], f8[:], f8[:])")
 def estimate_nb(z, gain, e, d_hat_max):
     """Eq 27: d_hat = clip(z + L e, -d_hat_max, d_hat_max). z (2,), L (2, 3), e (3,)."""
-    out = np.empty(2)
-    for i in range(2):
-        d = z[i] + (gain[i, 0] * e[0] + gain[i, 1] * e[1] + gain[i, 2] * e[2])
-        out[i] = min(max(d, -d_hat_max[i]), d_hat_max[i])
-    return out
+    return np.minimum(np.maximum(z + gain @ e, -d_hat_max), d_hat_max)  # NaN stays NaN
 
 
 @njit(export="f8[::1](f8[:, :], f8[:, :], f8[:], f8[:], f8[:], f8, f8, f8)")
 def advance_nb(i_minus_lbd, gain, d_hat, e, u_c, v_r, omega_r, dt_s):
-    """Eq 28: z(k+1) = (I - L B_bar) d_hat - L (A_bar e + B_bar u_c), with A_bar, B_bar of
-    :func:`swarm.errors.discrete_error_model` written out (A_bar = I + dt [[0, w, 0],
-    [-w, 0, v], [0, 0, 0]], B_bar = dt [[1, 0], [0, 0], [0, 1]])."""
-    s0 = e[0] + dt_s * omega_r * e[1] + dt_s * u_c[0]
-    s1 = -dt_s * omega_r * e[0] + e[1] + dt_s * v_r * e[2]
-    s2 = e[2] + dt_s * u_c[1]
-    out = np.empty(2)
-    for i in range(2):
-        out[i] = (i_minus_lbd[i, 0] * d_hat[0] + i_minus_lbd[i, 1] * d_hat[1]) - (
-            gain[i, 0] * s0 + gain[i, 1] * s1 + gain[i, 2] * s2
-        )
-    return out
+    """Eq 28: z(k+1) = (I - L B_bar) d_hat - L (A_bar e + B_bar u_c)."""
+    a_bar, b_bar = discrete_error_model(v_r, omega_r, dt_s)
+    return i_minus_lbd @ d_hat - gain @ (a_bar @ e + b_bar @ u_c)
 
 
 def compensation(d_hat: np.ndarray) -> np.ndarray:

@@ -69,3 +69,10 @@ def test_advance_by_hand_for_the_paper_gain():
     obs = DisturbanceObserver(PAPER_GAIN, 0.5, np.full(2, 10.0))
     obs.advance(np.array([0.3, -0.1]), np.array([1.0, 2.0, 0.5]), np.array([0.2, -0.4]), 2.0, 0.1)
     assert np.allclose(obs.z, [-1.05, -0.35], rtol=0, atol=1e-15)
+
+
+def test_a_nan_error_gives_a_nan_estimate_not_a_bound():
+    """As np.clip: a NaN must not be clipped into a plausible-looking disturbance."""
+    obs = DisturbanceObserver(PAPER_GAIN, 0.5, np.array([0.2, 0.1]))
+    obs.estimate(np.zeros(3))
+    assert np.isnan(obs.estimate(np.array([np.nan, 0.0, np.nan]))).all()
