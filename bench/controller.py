@@ -1,9 +1,13 @@
-"""Controller step breakdown (issue 2): QP build, solve, observer and the whole step.
+"""Controller step breakdown (issue 2): the compiled pre-step, the solve, the post-step, the step.
 
     python bench/controller.py [--json PATH]
 
-The paper scenario's closed loop in process; each part of every controller step is timed
-with perf_counter_ns, the QP build (numba-compiled, eq 12-18) against the solve (SPEC §6b).
+The paper-disturbed closed loop in process (3 UAVs, 200 s). Each controller step
+(:meth:`swarm.controller.Controller.step`) is two compiled calls around the solve
+(:mod:`swarm.step_kernels`): the pre-step (observer eq 27-28, error eq 2, the QP build of eq
+12-18 into the solver's workspace) and the post-step (eq 19, 6, saturation, the plan and the
+policy roll-outs); each is timed with perf_counter_ns, and the whole step as the controller
+reports it (with the timers' own cost).
 """
 
 from __future__ import annotations
@@ -17,25 +21,16 @@ from pathlib import Path
 import numpy as np
 
 from swarm import config, sim
-from swarm.controller import Controller
+from swarm import controller as controller_module
 
 
-class TimedController(Controller):
-    """The controller, with its QP build and solve timed."""
+def _timed(fn, sink: list[int]):
+    def run(*args):
+        t = time.perf_counter_ns()
+        fn(*args)
+        sink.append(time.perf_counter_ns() - t)
 
-    build_ns: list[int]
-
-    def __init__(self, *a, **kw) -> None:
-        super().__init__(*a, **kw)
-        self.build_ns = []
-        update = self.problem.update
-
-        def timed_update(*args):
-            t = time.perf_counter_ns()
-            update(*args)
-            self.build_ns.append(time.perf_counter_ns() - t)
-
-        self.problem.update = timed_update
+    return run
 
 
 def main() -> int:
@@ -44,19 +39,23 @@ def main() -> int:
     a = ap.parse_args()
     sc = config.load("paper-disturbed")
     sim.run(sc)  # warm-up: compile / load the numba cache
-    ctrls: list[TimedController] = []
-    orig = sim.Controller
-    sim.Controller = lambda *args, **kw: ctrls.append(TimedController(*args, **kw)) or ctrls[-1]
+    pre_ns: list[int] = []
+    post_ns: list[int] = []
+    orig = controller_module.pre_step_nb, controller_module.post_step_nb
+    controller_module.pre_step_nb = _timed(orig[0], pre_ns)
+    controller_module.post_step_nb = _timed(orig[1], post_ns)
     try:
         t = time.perf_counter()
         res = sim.run(sc)
         wall = time.perf_counter() - t
     finally:
-        sim.Controller = orig
-    build = np.concatenate([c.build_ns for c in ctrls]) * 1e-3
-    solve = res.solve_time_s.ravel() * 1e6
-    step = res.step_time_s.ravel() * 1e6
-    rows = {"QP build": build, "QP solve (dnn)": solve, "whole step": step}
+        controller_module.pre_step_nb, controller_module.post_step_nb = orig
+    rows = {
+        "pre-step": np.array(pre_ns) * 1e-3,
+        "QP solve (dnn)": res.solve_time_s.ravel() * 1e6,
+        "post-step": np.array(post_ns) * 1e-3,
+        "whole step": res.step_time_s.ravel() * 1e6,
+    }
     print(f"{'part [us]':<16} {'median':>8} {'p99':>8} {'max':>8}")
     out = {"run_wall_s": wall}
     for name, v in rows.items():

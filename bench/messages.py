@@ -4,9 +4,11 @@
 
 For each of the messages a tick moves (Measurement, Command with policy and telemetry,
 AgentState, PlantState of 50 UAVs): microseconds per call of ``encode`` (unchecked, as the hot
-paths send), protobuf's parse alone, the field checks of :mod:`swarm.message_checks`, the same
-checks by walking ``ListFields()`` and the descriptors on every message (the previous
-implementation, kept here as the reference), and the whole ``decode`` (CRC, parse, checks):
+paths send), protobuf's parse alone, the field checks of :mod:`swarm.message_checks`: the
+generated yes/no check every decode runs (``all_valid``), the check that names the field
+(``first_problem``, run when that says no) and the same checks by walking ``ListFields()`` and
+the descriptors on every message (the first implementation, kept here as the reference), and
+the whole ``decode`` (CRC, parse, checks):
 the best of 5 repeats each (the machine is shared). Last, the decode right after 1 ms of sleep,
 as a process of the swarm runs it (it wakes for each message): on this 2-core VM that call is
 about 10x slower than in a hot loop (the median of 300).
@@ -27,7 +29,7 @@ from google.protobuf.descriptor import FieldDescriptor
 
 from swarm import messages as msg
 from swarm.cpu_latency import cpu_latency_request
-from swarm.message_checks import first_problem
+from swarm.message_checks import all_valid, first_problem
 from swarm.message_examples import example
 
 _FLOATS = frozenset({FieldDescriptor.CPPTYPE_DOUBLE, FieldDescriptor.CPPTYPE_FLOAT})
@@ -92,13 +94,15 @@ def measure(name: str, m, number: int) -> dict:
     cls = type(m)
     wire = msg.encode(m)
     body = wire[: -len(msg.CRC_TAG) - 4]
-    assert first_problem(m) is None and walk_check(m) is None  # a valid message: full checks
+    # A valid message: every check passes.
+    assert all_valid(m) and first_problem(m) is None and walk_check(m) is None
     return {
         "message": name,
         "bytes": len(wire),
         "encode_us": per_call_us(lambda: msg.encode(m, check=False), number),
         "parse_us": per_call_us(lambda: cls().ParseFromString(body), number),
-        "check_us": per_call_us(lambda: first_problem(m), number),
+        "check_us": per_call_us(lambda: all_valid(m), number),
+        "named_check_us": per_call_us(lambda: first_problem(m), number),
         "walk_check_us": per_call_us(lambda: walk_check(m), number),
         "decode_us": per_call_us(lambda: msg.decode(cls, wire), number),
         "decode_after_idle_us": after_idle_us(lambda: msg.decode(cls, wire)),
@@ -125,13 +129,14 @@ def main() -> int:
             r["decode_after_idle_cpu_latency_0_us"] = (
                 after_idle_us(lambda: msg.decode(type(m), wire)) if held else None  # noqa: B023
             )
-    print(f"{'message':30} {'bytes':>6} {'encode':>7} {'parse':>7} {'check':>7} {'walk':>7} "
+    print(f"{'message':30} {'bytes':>6} {'encode':>7} {'parse':>7} {'check':>7} {'named':>7} "
+          f"{'walk':>7} "
           f"{'ratio':>6} {'decode':>7} {'idle 1ms+decode':>16} {'same, PM QoS 0':>15}"
           "   [us per call]")  # fmt: skip
     for r in rows:
         print(
             f"{r['message']:30} {r['bytes']:>6} {r['encode_us']:>7.2f} {r['parse_us']:>7.2f} "
-            f"{r['check_us']:>7.2f} {r['walk_check_us']:>7.2f} "
+            f"{r['check_us']:>7.2f} {r['named_check_us']:>7.2f} {r['walk_check_us']:>7.2f} "
             f"{r['walk_check_us'] / r['check_us']:>5.1f}x {r['decode_us']:>7.2f}"
             f" {r['decode_after_idle_us']:>16.2f}"
             f" {r['decode_after_idle_cpu_latency_0_us'] or float('nan'):>15.2f}"

@@ -29,21 +29,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from swarm import step_kernels as sk
 from swarm.command_hold import NO_POLICY, Policy
 from swarm.config import Scenario
-from swarm.errors import discrete_error_model, input_at, tracking_error
+from swarm.errors import discrete_error_model, input_at
 from swarm.mpc import (
     MpcProblem,
     MpcWeights,
     first_move_gain,
     plan_rollout_nb,
-    policy_rollout_nb,
     shift_row_multipliers,
 )
 from swarm.observer import DisturbanceObserver, compensation
 from swarm.qp import QPResult, QPStatus
+from swarm.solvers import WorkspaceSolver
+from swarm.step_kernels import post_step_nb, pre_step_nb
 
 _NO_PREVIEW = np.zeros((0, 2))
+_NO_REFS = np.zeros((0, 5))
 
 
 def planned_commands(
@@ -126,18 +129,59 @@ class Controller:
             max_iter=sc.solver.max_iter,
         )
         self._setup_done = False
+        # The state between steps, in one array the step's kernels read and write
+        # (swarm.step_kernels): u(k-1), the observer's z, the sample awaiting its observer
+        # advance, the last row multipliers. The attributes below are views of it.
+        self._cs = np.zeros(sk.n_state(self.problem.m))
         self.observer = (
-            DisturbanceObserver(sc.observer.gain, sc.scenario.dt_s, sc.observer.d_hat_max)
+            DisturbanceObserver(sc.observer.gain, sc.scenario.dt_s, sc.observer.d_hat_max,
+                                state=self._cs[sk.C_Z : sk.C_ZSET + 1])
             if sc.observer.enabled
             else None
-        )
-        self.u_prev = np.zeros(2)
-        self._y_prev: np.ndarray | None = None
-        self._pending: tuple | None = None  # the last sample, observer not yet advanced
+        )  # fmt: skip
         self._last_plan = np.zeros((0, 2))
         self._gains: dict[tuple[float, float], np.ndarray] = {}  # see _cached_gain
         vs = sc.vehicle
         self._limits = (vs.v_min_mps, vs.v_max_mps, vs.omega_max_radps)
+        self._workspace = isinstance(self.solver, WorkspaceSolver)
+        self._par = _parameters(self.weights, self.observer, self._limits)
+        self._out = np.zeros(sk.n_out(self.weights.n_c))
+        self._gain = self.observer.gain if self.observer is not None else np.zeros((2, 3))
+        self._i_minus_lbd = (
+            self.observer.i_minus_lbd if self.observer is not None else np.zeros((2, 2))
+        )
+        self._no_ws = (np.zeros(1), np.zeros(1, dtype=np.int64))  # not read: par[P_WS] = 0
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """(2,) u(k-1), the MPC input of the previous step [m/s, rad/s] (a copy)."""
+        return self._cs[sk.C_U : sk.C_U + 2].copy()
+
+    @u_prev.setter
+    def u_prev(self, value: np.ndarray) -> None:
+        self._cs[sk.C_U : sk.C_U + 2] = value
+
+    @property
+    def _pending(self) -> tuple | None:
+        """The last sample, its observer advance not made yet: (d_hat, e, u_c, u_d, v_r,
+        w_r), or None."""
+        cs = self._cs
+        if not cs[sk.C_PSET]:
+            return None
+        return (cs[sk.C_PDHAT : sk.C_PDHAT + 2].copy(), cs[sk.C_PE : sk.C_PE + 3].copy(),
+                cs[sk.C_PUC : sk.C_PUC + 2].copy(), cs[sk.C_PUD : sk.C_PUD + 2].copy(),
+                float(cs[sk.C_PVR]), float(cs[sk.C_PWR]))  # fmt: skip
+
+    @_pending.setter
+    def _pending(self, value: tuple | None) -> None:
+        cs = self._cs
+        if value is None:
+            cs[sk.C_PSET] = 0.0
+            return
+        d_hat, e, u_c, u_d, v_r, w_r = value
+        cs[sk.C_PDHAT : sk.C_PDHAT + 2], cs[sk.C_PE : sk.C_PE + 3] = d_hat, e
+        cs[sk.C_PUC : sk.C_PUC + 2], cs[sk.C_PUD : sk.C_PUD + 2] = u_c, u_d
+        cs[sk.C_PVR], cs[sk.C_PWR], cs[sk.C_PSET] = v_r, w_r, 1.0
 
     def new_reference_source(self) -> None:
         """The reference now comes from another UAV (the chain re-linked): its error jumps,
@@ -221,52 +265,54 @@ class Controller:
         step whose measurements were lost (0: none); preview : (M, 2) the reference speeds of the
         next ticks if known (for the plan, see :func:`planned_commands`); gap_refs : (gap, 2) the
         reference speeds of the unmeasured samples, if known; refs : (M, 5) the references of
-        ticks k+1 .. k+M if known (for the policy, see :meth:`_policy`)."""
+        ticks k+1 .. k+M if known (for the policy, see :meth:`_policy`).
+
+        Steps 1-3 and 4-5 of Table 1 are one compiled call each around the solve
+        (:mod:`swarm.step_kernels`)."""
         t0 = time.perf_counter_ns()
+        cs = self._cs
         if gap_ticks > 0:
             self._close_gap(applied, gap_ticks, gap_refs)
-        else:
-            self._close_sample(applied)
-        ref = np.asarray(ref, dtype=float)
-        e = tracking_error(ref, np.asarray(pose, dtype=float))
-        v_r, w_r = float(ref[3]), float(ref[4])
-        d_hat = self.observer.estimate(e) if self.observer is not None else np.zeros(2)
-
-        prob = self.problem
-        prob.update(v_r, w_r, e, self.u_prev)
+        elif applied is not None:  # the pre-step closes the last sample with it
+            cs[sk.C_ASET], cs[sk.C_AV], cs[sk.C_AW] = 1.0, applied[0], applied[1]
+        ref = np.ascontiguousarray(ref, dtype=float)
+        pose = np.ascontiguousarray(pose, dtype=float)
+        prob, out = self.problem, self._out
+        fast = self._setup_done and self._workspace
+        self._par[sk.P_WS] = 1.0 if fast else 0.0
+        fw, iw = self.solver.workspace if fast else self._no_ws  # type: ignore[attr-defined]
+        pre_step_nb(fw, iw, cs, self._par, self._gain, self._i_minus_lbd, pose, ref, prob.P,
+                    prob.q, prob.h, out)  # fmt: skip
+        y0 = None
         if not self._setup_done:
             self.solver.setup(prob.P, prob.q, prob.G, prob.h, prob.lb, prob.ub)
             self._setup_done = True
-            y0 = None
-        else:
+        elif not fast:
             self.solver.update(P=prob.P, q=prob.q, h=prob.h)
-            y0 = None if self._y_prev is None else shift_row_multipliers(self._y_prev, prob.wts.n_c)
+            if cs[sk.C_YSET]:
+                y0 = shift_row_multipliers(cs[sk.C_Y :].copy(), prob.wts.n_c)
         qp = self.solver.solve(y0=y0)
-        if qp.status == QPStatus.SOLVED:
-            self._y_prev = qp.y
-            du = qp.x[:2]
+        solved = qp.status == QPStatus.SOLVED
+        n_c = self.weights.n_c
+        if refs is not None and len(refs) and solved and n_c >= 2:
+            refs = np.array(refs[: n_c - 1], dtype=float)  # a copy: the policy keeps its rows
         else:
-            # Never fly an uncertified answer: hold u(k-1) (du = 0), which is feasible for the
-            # hard rows of the next QP, and keep the old warm start.
-            du = np.zeros(2)
-        u = self.u_prev + du  # eq 19
-        u_d = compensation(d_hat) if self.observer is not None else np.zeros(2)
-        u_c = u + u_d  # eq 6
-
-        v = v_r * math.cos(e[2]) - u_c[0]
-        w = w_r - u_c[1]
-        v_min, v_max, w_max = self._limits
-        v_sat = min(max(v, v_min), v_max)
-        w_sat = min(max(w, -w_max), w_max)
-        if v_sat != v or w_sat != w:  # the observer must see the input actually applied
-            u_c = input_at(v_r, w_r, e, v_sat, w_sat)
-        self._pending = (d_hat, e, u_c, u_d, v_r, w_r)
-        self.u_prev = u
-        plan = self._last_plan = self._plan(qp, e, u, u_c, u_d, v_r, w_r, preview)
-        policy = self._policy(qp, e, u, u_c, u_d, d_hat, v_r, w_r, refs)
+            refs = _NO_REFS
+        pv = _NO_PREVIEW if preview is None else np.ascontiguousarray(preview, dtype=float)
+        x, y = np.ascontiguousarray(qp.x), np.ascontiguousarray(qp.y)
+        post_step_nb(cs, self._par, solved, x, y, pv, refs, ref, out)
+        o = out.copy()
+        e, d_hat = o[sk.O_E : sk.O_E + 3], o[sk.O_DHAT : sk.O_DHAT + 2]
+        u, u_c = o[sk.O_U : sk.O_U + 2], o[sk.O_UC : sk.O_UC + 2]
+        if solved and n_c >= 2:
+            plan = o[sk.O_PLAN : sk.O_PLAN + 2 * (n_c - 1)].reshape(n_c - 1, 2)
+        else:
+            plan = np.zeros((0, 2))
+        self._last_plan = plan
+        policy = self._policy(o, refs, n_c)
         return ControlStep(
-            v_sat, w_sat, e, ref, u, u_c, d_hat, qp, (time.perf_counter_ns() - t0) * 1e-9, plan,
-            policy,
+            float(o[sk.O_V]), float(o[sk.O_W]), e, ref, u, u_c, d_hat, qp,
+            (time.perf_counter_ns() - t0) * 1e-9, plan, policy,
         )  # fmt: skip
 
     def _cached_gain(self, v_r: float, w_r: float) -> np.ndarray:
@@ -289,40 +335,41 @@ class Controller:
         k = first_move_gain(self.weights, v_r, w_r)[:, :3]
         return k - self.observer.gain if self.observer is not None else k.copy()
 
-    def _policy(self, qp: QPResult, e, u, u_c, u_d, d_hat, v_r: float, w_r: float, refs) -> Policy:
+    def _policy(self, out: np.ndarray, refs: np.ndarray, n_c: int) -> Policy:
         """The policy for ticks k+1 .. k+M (M = min(Nc - 1, len(refs))): the plan's sample j
         (u(k+j) = u(k) + the planned du's, u_d held: at the predicted error the observer's
         estimate does not change), the error the MPC predicts for it (e rolled forward with
         the model and the input flown plus d_hat: the disturbance it compensates), the
         reference of that tick and the law's gain there (:meth:`policy_gain`). The plant flies
-        it when the command of tick k+j is missing (:func:`swarm.command_hold.policy_command`).
+        it when the command of tick k+j is missing (:func:`swarm.command_hold.policy_command`);
+        the roll-outs are :func:`swarm.step_kernels.post_step_nb`'s (``out``).
 
         Why: the plan alone is open loop over the lost sample; this feeds back the pose the
         plant sees. Measured on paper-disturbed with 20 % of the commands lost: 1.03-1.09x the
         fault-free error, against 2.2-3.3x with the plan. Rolling e forward without d_hat (as
         the plan's speeds do) biases e_pred by B d_hat: 9-12x (median, measured)."""
-        n_c = self.weights.n_c
-        if refs is None or not len(refs) or qp.status != QPStatus.SOLVED or n_c < 2:
-            return NO_POLICY
-        refs = np.array(refs[: n_c - 1], dtype=float)  # a copy: the samples keep its rows
         m = len(refs)
-        e_pred, u_cs = np.empty((m, 3)), np.empty((m, 2))
-        policy_rollout_nb(qp.x[: 2 * n_c].reshape(-1, 2), e, u, u_c, u_d, d_hat, v_r, w_r, refs,
-                          self.weights.dt_s, e_pred, u_cs)  # fmt: skip
+        if m == 0:
+            return NO_POLICY
+        base = sk.o_policy(n_c)
+        e_pred = out[base : base + 3 * m].reshape(m, 3)
+        u_cs = out[base + 3 * (n_c - 1) : base + 3 * (n_c - 1) + 2 * m].reshape(m, 2)
         gains = np.empty((m, 2, 3))
         for i, (v, w) in enumerate(refs[:, 3:5].tolist()):
             gains[i] = self._cached_gain(v, w)
         return Policy(refs, e_pred, u_cs, gains)
 
-    def _plan(self, qp: QPResult, e, u, u_c, u_d, v_r: float, w_r: float, preview) -> np.ndarray:
-        """The commands the MPC plans for ticks k+1 .. k+Nc-1: u(k+j) = u(k) + sum du (eq 19
-        continued), e rolled forward with the model the MPC used (eq 5). Sent with the command
-        so that the plant can fly the plan while commands are lost (networked MPC): holding
-        the last command instead excites the heading loop's alternating mode (a held command
-        of the wrong sign; measured: 20 % loss diverges with a hold, not with the plan)."""
-        n_c = self.weights.n_c
-        if qp.status != QPStatus.SOLVED or n_c < 2:
-            return np.zeros((0, 2))
-        v_min, v_max, w_max = self._limits
-        return planned_commands(qp.x[: 2 * n_c], e, u, u_c, u_d, v_r, w_r, self.sc.scenario.dt_s,
-                                v_min, v_max, w_max, preview)  # fmt: skip
+
+def _parameters(wts: MpcWeights, observer: DisturbanceObserver | None, limits) -> np.ndarray:
+    """The ``par`` array of :mod:`swarm.step_kernels`."""
+    par = np.zeros(sk.N_PAR)
+    par[sk.P_DT], par[sk.P_NP], par[sk.P_NC] = wts.dt_s, wts.n_p, wts.n_c
+    par[sk.P_OBS] = 1.0 if observer is not None else 0.0
+    for at, v in ((sk.P_QW, wts.q_w), (sk.P_RW, wts.r_w), (sk.P_RHO, wts.rho),
+                  (sk.P_UMIN, wts.u_min), (sk.P_UMAX, wts.u_max), (sk.P_DUMIN, wts.du_min),
+                  (sk.P_DUMAX, wts.du_max)):  # fmt: skip
+        par[at : at + len(v)] = v
+    if observer is not None:
+        par[sk.P_DMAX : sk.P_DMAX + 2] = observer.d_hat_max
+    par[sk.P_VMIN], par[sk.P_VMAX], par[sk.P_WMAX] = limits
+    return par

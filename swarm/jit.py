@@ -31,7 +31,17 @@ from pathlib import Path
 from types import ModuleType
 
 # The modules holding kernels, in an order in which they import each other.
-KERNEL_MODULES = ("model", "errors", "observer", "qp", "mpc", "solvers", "dnn", "pdnn")
+KERNEL_MODULES = (
+    "model",
+    "errors",
+    "observer",
+    "qp",
+    "mpc",
+    "solvers",
+    "step_kernels",
+    "dnn",
+    "pdnn",
+)
 MODES = ("auto", "jit", "aot")
 
 _exports: dict[str, tuple[str, str, str]] = {}  # symbol -> (module, function, signature)

@@ -7,6 +7,14 @@ the fields that can be wrong, through C-level getters: walking ``ListFields()`` 
 descriptors on every message cost 41 us of a Command's 45 us decode, the plant's largest cost
 per tick at N = 50 (measured: ``python bench/messages.py``).
 
+:func:`all_valid` is the hot path: one function per message type, generated from its descriptor
+(:func:`_fast_check_of`), that adds up every float of the message and its submessages and
+tests the sum once (a sum is finite only if every term is: NaN and infinities propagate; an
+overflow of finite terms only sends the message down the slow path) and looks every enum value
+up in its set. It answers only yes or no; :func:`first_problem` names the field for the
+message that is not (or overflowed). A Command's check takes 5-7 us against 17 us for
+:func:`first_problem`, and its decode 12 us instead of 32 (``python bench/messages.py``).
+
 Pure python: no zenoh, rerun or mcap import here.
 """
 
@@ -90,3 +98,61 @@ def first_problem(msg: Message, path: str = "") -> Problem | None:
             if problem is not None:
                 return problem
     return None
+
+
+def all_valid(msg: Message) -> bool:
+    """True if every float of ``msg`` and its submessages is finite and every enum value is
+    defined (then :func:`first_problem` is None); False if not, or if the finite floats'
+    sum overflowed (then ask :func:`first_problem`)."""
+    return _fast_check_of(msg.DESCRIPTOR)(msg)
+
+
+@cache
+def _fast_check_of(desc: Descriptor) -> Callable[[Message], bool]:
+    """The generated check of messages of type ``desc`` (see the module docstring). proto3: an
+    unset submessage reads as its defaults (zeros, enum value 0, which proto3 requires to be
+    defined), so submessages are read without HasField."""
+    env: dict[str, Any] = {"isfinite": math.isfinite}
+    try:
+        src = _source(desc, env)
+    except RecursionError:  # a type that contains itself cannot be unrolled (swarm's do not)
+        return lambda msg: False  # always the slow path
+    exec(compile(src, f"<check of {desc.full_name}>", "exec"), env)
+    return env["check"]
+
+
+def _source(desc: Descriptor, env: dict) -> str:
+    """The generated check's source (kept for reading: ``_source(pb.Command.DESCRIPTOR, {})``)."""
+    body: list[str] = []
+    _emit(desc, "m", body, env, depth=0, seen=())
+    return "def check(m):\n    s = 0.0\n" + "".join(body) + "    return isfinite(s)\n"
+
+
+def _emit(desc: Descriptor, var: str, body: list[str], env: dict, depth: int, seen: tuple) -> None:
+    if desc.full_name in seen:
+        raise RecursionError(f"{desc.full_name} contains itself")
+    plan = _plan_of(desc)
+    pad = "    " * (depth + 1)
+    terms = [f"{var}.{name}" for name in plan.floats]
+    terms += [f"sum({var}.{name}[:])" for name in plan.float_lists]  # a slice: 3x faster
+    if terms:
+        body.append(f"{pad}s += {' + '.join(terms)}\n")
+    for name, defined, _type_name, repeated in plan.enums:
+        key = f"E{len(env)}"
+        env[key] = defined
+        if repeated:  # none in the schema: leave any to the slow path
+            body.append(f"{pad}if {var}.{name}:\n{pad}    return False\n")
+        else:
+            body.append(f"{pad}if {var}.{name} not in {key}:\n{pad}    return False\n")
+    for name, repeated in plan.subs:
+        sub = desc.fields_by_name[name].message_type
+        inner = f"v{depth}_{len(body)}"
+        if repeated:
+            body.append(f"{pad}for {inner} in {var}.{name}:\n")
+            n_lines = len(body)
+            _emit(sub, inner, body, env, depth + 1, (*seen, desc.full_name))
+            if len(body) == n_lines:  # nothing to check in it
+                body.append(f"{pad}    pass\n")
+        else:
+            body.append(f"{pad}{inner} = {var}.{name}\n")
+            _emit(sub, inner, body, env, depth, (*seen, desc.full_name))

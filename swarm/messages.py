@@ -31,7 +31,7 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from google.protobuf.message import Message
 
 from swarm.keys import Topic
-from swarm.message_checks import first_problem
+from swarm.message_checks import all_valid, first_problem
 from swarm.proto import swarm_pb2 as pb
 
 __all__ = [
@@ -340,7 +340,7 @@ def _problem(
         return "run_id", f"header.run_id {header.run_id!r} != {run_id!r}"
     if expected in UAV_MESSAGE_CLASSES and header.uav_id == 0:
         return "invalid_value", "header.uav_id is 0 on a per-UAV message"
-    problem = first_problem(msg) if fields else None
+    problem = first_problem(msg) if fields and not all_valid(msg) else None
     if problem is not None:
         return problem
     for name, length in _FIXED_LENGTHS.get(expected, {}).items():

@@ -27,22 +27,48 @@ PAPER_GAIN = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 class DisturbanceObserver:
     """State z (2,) of eq 27-28 for one UAV.
 
-    gain : (2, 3) L; dt_s : sample time [s]; d_hat_max : (2,) clip bound of |d_hat|.
+    gain : (2, 3) L; dt_s : sample time [s]; d_hat_max : (2,) clip bound of |d_hat|;
+    state : (3,) float64 where z lives, [z_1, z_2, 1.0 once initialised] (default: its own; the
+    controller passes a view of the array its compiled step reads, swarm.step_kernels).
     """
 
-    def __init__(self, gain: np.ndarray, dt_s: float, d_hat_max: np.ndarray) -> None:
+    def __init__(
+        self,
+        gain: np.ndarray,
+        dt_s: float,
+        d_hat_max: np.ndarray,
+        state: np.ndarray | None = None,
+    ) -> None:
         self.gain = np.asarray(gain, dtype=float)
         if self.gain.shape != (2, 3):
             raise ValueError(f"observer gain must have shape (2, 3), got {self.gain.shape}")
         self.dt_s = float(dt_s)
         self.d_hat_max = np.asarray(d_hat_max, dtype=float)
         _, b_bar = discrete_error_model(0.0, 0.0, self.dt_s)
-        self._i_minus_lbd = np.eye(2) - self.gain @ b_bar  # B_bar_d = B_bar (SPEC §1)
-        self.z: np.ndarray | None = None
+        self.i_minus_lbd = np.eye(2) - self.gain @ b_bar  # B_bar_d = B_bar (SPEC §1)
+        if state is None:
+            state = np.zeros(3)
+        elif state.shape != (3,) or state.dtype != np.float64:
+            raise ValueError(f"observer state must be a (3,) float64 array, got {state.shape}")
+        self._state = state
+        self._state[2] = 0.0
+
+    @property
+    def z(self) -> np.ndarray | None:
+        """(2,) the state z of eq 27-28 (a copy), None before the first estimate."""
+        return self._state[:2].copy() if self._state[2] else None
+
+    @z.setter
+    def z(self, value: np.ndarray | None) -> None:
+        if value is None:
+            self._state[2] = 0.0  # the next estimate starts again from d_hat = 0
+        else:
+            self._state[:2] = value
+            self._state[2] = 1.0
 
     def pole_radius(self) -> float:
         """Spectral radius of I - L B_bar_d: the estimate converges iff it is < 1."""
-        return float(np.max(np.abs(np.linalg.eigvals(self._i_minus_lbd))))
+        return float(np.max(np.abs(np.linalg.eigvals(self.i_minus_lbd))))
 
     def estimate(self, e: np.ndarray) -> np.ndarray:
         """d_hat(k) (2,) from e(k) (3,) [m, m, rad], eq 27, clipped to d_hat_max.
@@ -50,15 +76,16 @@ class DisturbanceObserver:
         On the first call z is initialised to -L e(0), i.e. d_hat(0) = 0: the initial tracking
         error is not a disturbance (with z(0) = 0 the paper's observer would report L e(0)).
         """
-        if self.z is None:
-            self.z = -self.gain @ e
-        return estimate_nb(self.z, self.gain, np.asarray(e, dtype=float), self.d_hat_max)
+        e = np.asarray(e, dtype=float)
+        if not self._state[2]:
+            self.z = -(self.gain @ e)
+        return estimate_nb(self._state[:2], self.gain, e, self.d_hat_max)
 
     def advance(
         self, d_hat: np.ndarray, e: np.ndarray, u_c: np.ndarray, v_r: float, omega_r: float
     ) -> None:
         """z(k+1) from d_hat(k) (2,), e(k) (3,), the applied input u_c(k) (2,) (eq 28)."""
-        self.z = advance_nb(self._i_minus_lbd, self.gain, np.asarray(d_hat, dtype=float),
+        self.z = advance_nb(self.i_minus_lbd, self.gain, np.asarray(d_hat, dtype=float),
                             np.asarray(e, dtype=float), np.asarray(u_c, dtype=float),
                             float(v_r), float(omega_r), self.dt_s)  # fmt: skip
 

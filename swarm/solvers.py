@@ -311,6 +311,13 @@ class WorkspaceSolver:
         self._info[F_TOL] = float(tol)
 
     @property
+    def workspace(self) -> tuple[np.ndarray, np.ndarray]:
+        """(fw, iw), for compiled callers that load the QP data in place: what :meth:`update`
+        writes (P, q, h, lb, ub) and the warm start y0 of :meth:`solve` (ywarm), laid out by
+        :data:`FIELDS` (swarm.step_kernels.pre_step_nb does)."""
+        return self._fw, self._iw
+
+    @property
     def tol(self) -> float:
         """Certificate tolerance (∞-norm KKT residual, original coordinates)."""
         return float(self._info[F_TOL])

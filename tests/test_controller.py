@@ -143,3 +143,60 @@ def test_plan_rolls_the_error_model_forward_by_hand(preview):
     assert plan.shape == (3, 2)
     np.testing.assert_allclose(plan, want, rtol=0, atol=1e-12)
     assert np.any(np.abs(plan[:, 1]) == 0.025)  # the saturation was exercised
+
+
+@pytest.mark.parametrize("solver", ["dnn", "exact"])
+def test_each_step_is_table_1_written_out(sc, solver):
+    """Four steps of the compiled step (swarm.step_kernels) against the paper's Table 1 in plain
+    numpy, the QP solved by OSQP: the first step sets the solver up, the third follows a sample
+    over which the plant flew another command (held), the fourth saturates v (v_r beyond v_max).
+    Eq 2 (error), 27-28 (observer, advanced with the input applied), 19, 6 and 25 (input)."""
+    from swarm.dnn import solve_qp
+
+    dt = sc.scenario.dt_s
+    veh = sc.vehicle
+    gain, d_max = np.array(sc.observer.gain), np.array(sc.observer.d_hat_max)
+    b_bar = dt * np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    ctrl = Controller(sc, solver)
+    z, u_prev, pending = None, np.zeros(2), None
+    errors = [[0.3, -0.2, 0.02], [0.2, -0.1, 0.03], [0.25, 0.05, -0.01], [5.0, 0.0, 0.0]]
+    applied = [None, None, (V_R - 0.4, OMEGA + 0.01), None]
+    for k, (e_set, flown) in enumerate(zip(errors, applied, strict=True)):
+        ref = _ref(k, dt)
+        if k == 3:
+            ref[3] = veh.v_max_mps + 10.0
+        pose = _pose_for(ref, np.array(e_set))
+        st = ctrl.step(pose, ref, flown)
+        assert st.qp.solved
+        if pending is not None:  # eq 28 over the last sample, with the input flown
+            d_p, e_p, uc_p, ud_p, vr_p, wr_p = pending
+            if flown is not None:
+                uc_p = np.array([vr_p * math.cos(e_p[2]) - flown[0], wr_p - flown[1]])
+                u_prev = uc_p - ud_p
+            a_bar = np.eye(3) + dt * np.array([[0, wr_p, 0], [-wr_p, 0, vr_p], [0, 0, 0]])
+            z = (np.eye(2) - gain @ b_bar) @ d_p - gain @ (a_bar @ e_p + b_bar @ uc_p)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = ref[0] - pose[0], ref[1] - pose[1]
+        th_e = (ref[2] - pose[2] + math.pi) % (2 * math.pi) - math.pi
+        e = np.array([c * dx + s * dy, -s * dx + c * dy, th_e])  # eq 2
+        if z is None:
+            z = -gain @ e  # d_hat(0) = 0
+        d_hat = np.clip(z + gain @ e, -d_max, d_max)  # eq 27
+        p = ctrl.problem
+        du = solve_qp(p.P, p.q, p.G, p.h, p.lb, p.ub, solver="osqp", tol=1e-10).x[:2]
+        u = u_prev + du  # eq 19
+        u_d = -d_hat  # eq 25, K_d = -I
+        u_c = u + u_d  # eq 6
+        v, w = ref[3] * math.cos(e[2]) - u_c[0], ref[4] - u_c[1]
+        v_sat = min(max(v, veh.v_min_mps), veh.v_max_mps)
+        w_sat = min(max(w, -veh.omega_max_radps), veh.omega_max_radps)
+        if (v_sat, w_sat) != (v, w):
+            u_c = np.array([ref[3] * math.cos(e[2]) - v_sat, ref[4] - w_sat])
+        np.testing.assert_allclose(st.e, e, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(st.d_hat, d_hat, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(st.u, u, rtol=0, atol=1e-5)
+        np.testing.assert_allclose(st.u_c, u_c, rtol=0, atol=1e-5)
+        assert st.v_mps == pytest.approx(v_sat, abs=1e-5)
+        assert st.omega_radps == pytest.approx(w_sat, abs=1e-5)
+        pending, u_prev = (d_hat, e, u_c, u_d, ref[3], ref[4]), u
+    assert st.v_mps == veh.v_max_mps  # the last step saturated
