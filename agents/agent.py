@@ -5,6 +5,14 @@ else the predecessor's broadcast of tick k - D from the buffer, dead-reckoned if
 one :class:`swarm.controller.Controller` step, then the command (for the plant, with the plan,
 the policy and the tick's telemetry) and the state (for the follower) are published, in that
 order.
+
+Threads: the measurement is handled on its subscriber's thread and topology and summary
+messages on the main thread (which also watches for a signal and for the plant's departure),
+one at a time (``Agent.work``); the predecessor's states on their subscriber's thread take only
+the buffer's condition, on which the measurement's handler waits for them. Handling the
+measurement where it arrives instead of queueing it for the main thread saved a thread
+hand-off per tick: the N = 3 lockstep tick 1.20 -> 1.07 ms (medians of six interleaved
+pairs, bench/distributed.py) and 11 % of an agent's CPU.
 """
 
 from __future__ import annotations
@@ -84,6 +92,8 @@ class Agent:
         self.drops = msg.DropCounter()
         self.pred_sub = None
         self.done = threading.Event()
+        self.work = threading.Lock()  # measurement vs topology/summary handling (two threads)
+        self.failure: BaseException | None = None
         self.plant_gone_since: float | None = None
         self.wait_s = min(2.0, 0.5 * self.dt)
         self._trace_qp: tuple | None = None
@@ -198,6 +208,16 @@ class Agent:
         t.u_c.extend(step.u_c.tolist())
         t.d_hat.extend((-step.d_hat).tolist())  # as a physical (v, omega) disturbance
 
+    def on_measurement_sample(self, key: str, payload: bytes) -> None:
+        """A measurement, handled on its subscriber's thread rather than queued for the main
+        thread: one thread hand-off less between the plant's publish and our command."""
+        try:
+            with self.work:
+                self.handle(("measurement", key, payload))
+        except BaseException as exc:  # a bug: the agent stops with it, as on the main thread
+            self.failure = exc
+            self.done.set()
+
     def handle(self, item) -> None:
         tag, _key, payload = item
         if tag == "measurement":
@@ -221,13 +241,16 @@ class Agent:
     def run(self) -> int:
         while not self.done.is_set():
             for item in drain(self.inbox, 0.2):
-                self.handle(item)
+                with self.work:
+                    self.handle(item)
             if (
                 self.plant_gone_since is not None
                 and time.monotonic() - self.plant_gone_since > PLANT_GONE_S
             ):
                 log.error("the plant is gone (no liveliness for %.0f s); exiting", PLANT_GONE_S)
                 return 3
+        if self.failure is not None:
+            raise self.failure
         self._trace()
         return 0
 
@@ -245,7 +268,7 @@ def _wire(bus: Bus, run_id: str, agent: Agent, role: str) -> None:
     """Publishers, the measurement subscription and the liveliness token of one UAV."""
     u = agent.uav_id
     bus.declare(keys.state_key(run_id, u), keys.command_key(run_id, u))
-    bus.subscribe_queue(keys.measurement_key(run_id, u), agent.inbox, "measurement")
+    bus.subscribe(keys.measurement_key(run_id, u), agent.on_measurement_sample)
     bus.token(keys.alive_uav_key(run_id, u))
     print(
         f"swarm agent: UAV {u} ({role}) joined run {run_id}, predecessor {agent.pred_id}",

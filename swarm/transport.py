@@ -6,8 +6,10 @@ Choices, with the reasons measured in DESIGN.md:
   into each other; processes connect to explicit router endpoints;
 - state and command publishers use congestion control BLOCK and reliable transport: the
   default DROP loses messages silently under load;
-- callbacks only enqueue: they run on Zenoh's threads, and a slow callback stalls the
-  session. Decoding and logic happen on the process's own thread;
+- zenoh-python runs each subscriber's callback on a Python thread of its own, fed by a
+  channel from Zenoh's network threads, so a slow callback delays only its own subscriber's
+  samples. Most callbacks here only enqueue for the process's main thread; an agent handles
+  its measurements right on their thread (one thread hand-off less per tick, measured);
 - the session is always closed (a session with callback subscribers that is not closed can
   hang the interpreter at exit).
 An optional fault injector (``swarm.faults``) sits between the process and the wire.
@@ -76,8 +78,8 @@ def make_config(
 class Bus:
     """A Zenoh session with the few operations the swarm needs.
 
-    Publish encoded bytes, subscribe with a callback (run on Zenoh's thread: keep it short,
-    or use :meth:`subscribe_queue`), query a queryable, declare liveliness tokens.
+    Publish encoded bytes, subscribe with a callback (run on the subscriber's own thread) or
+    a queue (:meth:`subscribe_queue`), query a queryable, declare liveliness tokens.
     """
 
     def __init__(
@@ -170,7 +172,8 @@ class Bus:
             self._published = True
 
     def subscribe(self, key_expr: str, callback: Callback) -> Any:
-        """Call ``callback(key, payload)`` for each sample on ``key_expr`` (Zenoh thread)."""
+        """Call ``callback(key, payload)`` for each sample on ``key_expr``, on a thread of the
+        subscriber's own (one sample at a time)."""
 
         def on_sample(sample: zenoh.Sample) -> None:
             faults = self.faults  # may be set after the subscription (an agent, at its join)

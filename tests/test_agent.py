@@ -1,0 +1,60 @@
+"""agents.agent: a bug met while handling a measurement on its subscriber's thread stops the
+agent with that error (as it would on the main thread), instead of leaving it silent."""
+
+from __future__ import annotations
+
+import queue
+import threading
+
+import pytest
+
+from agents.agent import Agent
+
+
+def _bare_agent() -> Agent:
+    """An Agent with only what on_measurement_sample and run touch (no bus, no join)."""
+    a = Agent.__new__(Agent)
+    a.work, a.done, a.failure = threading.Lock(), threading.Event(), None
+    a.inbox, a.plant_gone_since = queue.SimpleQueue(), None
+    return a
+
+
+def test_an_error_in_the_measurement_thread_stops_the_agent_with_it():
+    a = _bare_agent()
+
+    def broken(item):
+        raise ZeroDivisionError("a bug in the step")
+
+    a.handle = broken
+    t = threading.Thread(target=a.on_measurement_sample, args=("k", b"payload"))
+    t.start()
+    t.join(5.0)
+    assert a.done.is_set()
+    with pytest.raises(ZeroDivisionError, match="a bug in the step"):
+        a.run()
+
+
+def test_measurements_and_main_thread_messages_are_handled_one_at_a_time():
+    a = _bare_agent()
+    inside, overlaps = [0], []
+
+    def handle(item):
+        inside[0] += 1
+        overlaps.append(inside[0])
+        threading.Event().wait(0.002)
+        inside[0] -= 1
+
+    a.handle = handle
+    threads = [threading.Thread(target=a.on_measurement_sample, args=("k", b"")) for _ in range(8)]
+    for _ in range(8):
+        a.inbox.put(("topology", "k", b""))
+    runner = threading.Thread(target=a.run)
+    runner.start()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(5.0)
+    a._trace = lambda: None
+    a.done.set()
+    runner.join(5.0)
+    assert len(overlaps) == 16 and max(overlaps) == 1
