@@ -27,8 +27,12 @@ class BufferedReference:
     predicted_ticks: int
 
 
+EVICT_BATCH = 32
+
+
 class PredecessorBuffer:
-    """The last ``capacity`` broadcast states of one predecessor, keyed by tick."""
+    """The last ``capacity`` broadcast states of one predecessor (up to ``EVICT_BATCH`` more),
+    keyed by tick."""
 
     def __init__(self, time_gap_ticks: int, dt_s: float, capacity: int = 256) -> None:
         self.gap = int(time_gap_ticks)
@@ -51,7 +55,9 @@ class PredecessorBuffer:
         """Store the broadcast (5,) [x_m, y_m, theta_rad, v_mps, omega_radps] of ``tick``."""
         self._states[int(tick)] = np.asarray(state, dtype=float).copy()
         self.latest_tick = max(self.latest_tick, int(tick))
-        if len(self._states) > self.capacity:
+        # The oldest ones go EVICT_BATCH at a time: sorting the full buffer at every push
+        # (every tick of a follower, once the buffer is full) cost more than the push.
+        if len(self._states) > self.capacity + EVICT_BATCH:
             for old in sorted(self._states)[: len(self._states) - self.capacity]:
                 del self._states[old]
 
@@ -71,6 +77,17 @@ class PredecessorBuffer:
 
     def has(self, tick: int) -> bool:
         return int(tick) in self._states
+
+    def upcoming(self, k: int, n: int) -> list[np.ndarray]:
+        """The broadcasts that are the references of ticks k+1, k+2, .. (at most n), as long
+        as they were received: the states of wanted_tick(k+1), wanted_tick(k+2), .."""
+        st, rows = self._states, []
+        for j in range(int(k) + 1 - self.gap, int(k) + 1 - self.gap + int(n)):
+            s = st.get(j if j > 0 else 0)
+            if s is None:
+                break
+            rows.append(s)
+        return rows
 
     def wanted_tick(self, k: int) -> int:
         """The tick whose state is the reference at tick k: k - D, or 0 before tick D."""
@@ -160,8 +177,10 @@ class BridgingBuffer(PredecessorBuffer):
 
     def reference(self, k: int) -> BufferedReference | None:
         st, j = self._states, self.wanted_tick(k)
+        if not st or j in st:  # received (every tick without loss): no scan of the buffer
+            return super().reference(k)
         before = [t for t in st if t < j]
-        if not st or j in st or not before:
+        if not before:
             return super().reference(k)
         j0 = max(before)
         a, dt = st[j0], self.dt_s

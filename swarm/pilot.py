@@ -140,12 +140,7 @@ class Pilot:
         if self.pred_id == 0:
             rows = [self.trajectory.at((k + j) * self.dt_s) for j in range(1, n + 1)]
         else:
-            rows = []
-            for j in range(1, n + 1):
-                t = self.buffer.wanted_tick(k + j)
-                if not self.buffer.has(t):
-                    break
-                rows.append(self.buffer.state(t))
+            rows = self.buffer.upcoming(k, n)
         return np.array(rows, dtype=float) if rows else None
 
     def step(

@@ -118,3 +118,28 @@ def test_dead_reckoning_uses_the_disturbance_seen_on_an_earlier_tick():
     assert r.predicted_ticks == 2
     truth = unicycle_exact(np.zeros(3), V, W + 0.1, 7 * DT)
     assert np.allclose(r.ref[:3], truth, atol=1e-9)
+
+
+def test_a_full_buffer_keeps_the_newest_ticks_and_drops_the_oldest_in_batches():
+    from swarm.formation import EVICT_BATCH, PredecessorBuffer
+
+    buf = PredecessorBuffer(3, 0.5, capacity=40)
+    sizes = []
+    for t in range(200):
+        buf.push(t, np.array([float(t), 0.0, 0.0, 1.0, 0.0]))
+        sizes.append(len(buf))
+        kept = sorted(buf._states)
+        assert kept == list(range(kept[0], t + 1))  # the newest ticks, none missing
+    assert min(sizes[40:]) == 40 and max(sizes) == 40 + EVICT_BATCH
+    assert buf.state(199)[0] == 199.0 and not buf.has(199 - 40 - EVICT_BATCH)
+
+
+def test_upcoming_gives_the_received_references_of_the_next_ticks_in_a_row():
+    buf = PredecessorBuffer(3, 0.5)
+    for t in (0, 1, 2, 3, 5, 6):
+        buf.push(t, np.array([float(t), 0.0, 0.0, 1.0, 0.0]))
+    # tick k's reference is the state of k - 3 (0 before tick 3)
+    assert [s[0] for s in buf.upcoming(4, 4)] == [2.0, 3.0]  # ticks 5, 6; 4 is missing
+    assert [s[0] for s in buf.upcoming(0, 4)] == [0.0, 0.0, 0.0, 1.0]  # ticks 1..4
+    assert [s[0] for s in buf.upcoming(7, 2)] == [5.0, 6.0]
+    assert buf.upcoming(9, 3) == []
