@@ -48,6 +48,7 @@ STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
                 2: pb.SOLVER_STATUS_PRIMAL_INFEASIBLE, 3: pb.SOLVER_STATUS_NUMERICAL_ERROR,
                 4: pb.SOLVER_STATUS_INVALID_INPUT}  # fmt: skip
 PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
+STATE_POLL_S = 2e-4  # waiting for a late predecessor state: look again this often
 
 
 class JoinFailed(RuntimeError):
@@ -106,13 +107,18 @@ class Agent:
     # ------------------------------------------------------------------ wiring
     def _relink(self, pred_id: int, tick: int) -> None:
         if self.pred_sub is not None:
-            self.bus.unsubscribe(self.pred_sub)
+            self.bus.unsubscribe(self.pred_sub.subscriber)
             self.pred_sub = None
         with self.cond:
             self.pilot.relink(pred_id, tick)
         if pred_id:
-            self.pred_sub = self.bus.subscribe(keys.state_key(self.run_id, pred_id), self._on_state)
+            self.pred_sub = self.bus.subscribe_polled(keys.state_key(self.run_id, pred_id))
         log.info("UAV %d follows %s", self.uav_id, pred_id or "the mission trajectory")
+
+    def _take_states(self) -> None:
+        """The predecessor's states received since the last look (they wait in Zenoh)."""
+        if self.pred_sub is not None:
+            self.pred_sub.poll(self._on_state)
 
     def _on_state(self, key: str, payload: bytes) -> None:
         s = msg.try_decode(msg.AgentState, payload, self.drops, run_id=self.run_id, log=log)
@@ -132,16 +138,28 @@ class Agent:
 
     # ------------------------------------------------------------------ control
     def _wait_for_reference(self, k: int) -> None:
-        """Give the predecessor's state of tick k - D a moment to arrive before bridging it."""
+        """Take the predecessor's states, and give its state of tick k - D a moment to arrive
+        before bridging it (it is there already but after a loss, a join or a re-link)."""
+        self._take_states()
         if self.pred_id == 0:
             return
         buf = self.pilot.buffer
         j = buf.wanted_tick(k)
-        with self.cond:
-            if j >= self.pilot.subscribed_from_tick:  # a later state arrived: j's is lost
-                self.cond.wait_for(lambda: buf.has(j) or buf.latest_tick > j, timeout=self.wait_s)
-            elif len(buf) == 0:  # just re-linked: the predecessor's next broadcast
-                self.cond.wait_for(lambda: len(buf) > 0, timeout=self.wait_s)
+        if j >= self.pilot.subscribed_from_tick:  # a later state arrived: j's is lost
+            ready = lambda: buf.has(j) or buf.latest_tick > j  # noqa: E731
+        elif len(buf) == 0:  # just re-linked: the predecessor's next broadcast
+            ready = lambda: len(buf) > 0  # noqa: E731
+        else:
+            return
+        t_end = time.monotonic() + self.wait_s
+        while True:
+            with self.cond:
+                if ready():
+                    return
+            if time.monotonic() >= t_end:
+                return
+            time.sleep(STATE_POLL_S)
+            self._take_states()
 
     def on_measurement(self, m) -> None:
         k = m.header.tick

@@ -187,6 +187,16 @@ class Bus:
             self._entities.append(sub)
         return sub
 
+    def subscribe_polled(self, key_expr: str, capacity: int = 64) -> PolledSubscription:
+        """Keep the samples on ``key_expr`` in Zenoh until :meth:`PolledSubscription.poll`
+        (the newest ``capacity``: older ones are dropped, never the session blocked). No
+        Python thread wakes when one arrives: for data wanted only when the process next
+        acts (a follower's predecessor states: that thread cost 60 us per tick, measured)."""
+        sub = self.session.declare_subscriber(key_expr, zenoh.handlers.RingChannel(capacity))
+        with self._lock:
+            self._entities.append(sub)
+        return PolledSubscription(self, sub)
+
     def subscribe_queue(
         self, key_expr: str, q: queue.Queue | queue.SimpleQueue, tag: Any = None
     ) -> Any:
@@ -242,6 +252,27 @@ class Bus:
         with self._lock:
             self._entities.append(sub)
         return sub
+
+
+class PolledSubscription:
+    """A subscriber whose samples wait in Zenoh until polled (:meth:`Bus.subscribe_polled`)."""
+
+    def __init__(self, bus: Bus, sub: Any) -> None:
+        self._bus, self.subscriber = bus, sub
+
+    def poll(self, callback: Callback) -> int:
+        """``callback(key, payload)`` for each sample received since the last poll, oldest
+        first, through the bus's fault injector if any; returns how many were taken."""
+        n = 0
+        while (sample := self.subscriber.try_recv()) is not None:
+            n += 1
+            key, payload = str(sample.key_expr), sample.payload.to_bytes()
+            faults = self._bus.faults
+            if faults is not None:
+                faults.on_receive(key, payload, callback)
+            else:
+                callback(key, payload)
+        return n
 
 
 def drain(q: queue.Queue | queue.SimpleQueue, timeout_s: float) -> list:
