@@ -9,6 +9,7 @@ import math
 import pytest
 from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
+from message_paths import leaf_paths, set_path
 
 from swarm import messages as sm
 from swarm.message_checks import _source, all_valid, first_problem
@@ -16,37 +17,6 @@ from swarm.message_examples import example
 
 ALL = sm.MESSAGE_CLASSES
 ids = [c.__name__ for c in ALL]
-
-
-def _leaf_paths(msg: Message, want: int, prefix: tuple = ()) -> list[tuple]:
-    """Paths (names, or (name, index) in repeated fields) to every set field of C++ type
-    ``want`` in ``msg`` and its submessages."""
-    paths = []
-    for field, value in msg.ListFields():
-        if field.cpp_type == want:
-            if field.is_repeated:
-                paths += [(*prefix, (field.name, i)) for i in range(len(value))]
-            else:
-                paths.append((*prefix, field.name))
-        elif field.cpp_type == field.CPPTYPE_MESSAGE:
-            subs = value if field.is_repeated else [value]
-            for i, sub in enumerate(subs):
-                step = (field.name, i) if field.is_repeated else field.name
-                paths += _leaf_paths(sub, want, (*prefix, step))
-    return paths
-
-
-def _set(msg: Message, path: tuple, value: object) -> None:
-    target = msg
-    for step in path[:-1]:
-        target = (
-            getattr(target, step[0])[step[1]] if isinstance(step, tuple) else getattr(target, step)
-        )
-    last = path[-1]
-    if isinstance(last, tuple):
-        getattr(target, last[0])[last[1]] = value
-    else:
-        setattr(target, last, value)
 
 
 @pytest.mark.parametrize("cls", ALL, ids=ids)
@@ -59,20 +29,20 @@ def test_every_example_is_valid_both_ways(cls: type[Message]) -> None:
 @pytest.mark.parametrize("cls", ALL, ids=ids)
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 def test_a_non_finite_float_anywhere_fails_both(cls: type[Message], bad: float) -> None:
-    for path in _leaf_paths(example(cls), FieldDescriptor.CPPTYPE_DOUBLE):
+    for path in leaf_paths(example(cls), FieldDescriptor.CPPTYPE_DOUBLE):
         msg = example(cls)
-        _set(msg, path, bad)
+        set_path(msg, path, bad)
         assert not all_valid(msg), path
         assert first_problem(msg)[0] == "non_finite", path
 
 
 @pytest.mark.parametrize("cls", ALL, ids=ids)
 def test_an_undefined_enum_value_anywhere_fails_both(cls: type[Message]) -> None:
-    paths = _leaf_paths(example(cls), FieldDescriptor.CPPTYPE_ENUM)
+    paths = leaf_paths(example(cls), FieldDescriptor.CPPTYPE_ENUM)
     assert paths  # every message has its header's msg_type at least
     for path in paths:
         msg = example(cls)
-        _set(msg, path, 77)
+        set_path(msg, path, 77)
         assert not all_valid(msg), path
         assert first_problem(msg)[0] == "invalid_enum", path
 

@@ -14,7 +14,9 @@ from pathlib import Path
 
 import pytest
 from google.protobuf import descriptor_pb2
+from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
+from message_paths import leaf_paths, set_path
 
 from swarm import foxglove_poses as fp
 from swarm import messages as sm
@@ -25,36 +27,6 @@ from swarm.proto import swarm_pb2
 ROOT = Path(__file__).resolve().parents[1]
 ALL = sm.MESSAGE_CLASSES
 ids = [c.__name__ for c in ALL]
-
-
-def _float_paths(msg: Message, prefix: tuple = ()) -> list[tuple]:
-    """Paths to every set float field (field name, or (name, index) for repeated ones)."""
-    paths = []
-    for field, value in msg.ListFields():
-        if field.cpp_type == field.CPPTYPE_DOUBLE:
-            if field.is_repeated:
-                paths += [(*prefix, (field.name, i)) for i in range(len(value))]
-            else:
-                paths.append((*prefix, field.name))
-        elif field.cpp_type == field.CPPTYPE_MESSAGE and field.name != "header":
-            subs = value if field.is_repeated else [value]
-            for i, sub in enumerate(subs):
-                step = (field.name, i) if field.is_repeated else field.name
-                paths += _float_paths(sub, (*prefix, step))
-    return paths
-
-
-def _set_path(msg: Message, path: tuple, value: float) -> None:
-    target = msg
-    for step in path[:-1]:
-        target = (
-            getattr(target, step[0])[step[1]] if isinstance(step, tuple) else getattr(target, step)
-        )
-    last = path[-1]
-    if isinstance(last, tuple):
-        getattr(target, last[0])[last[1]] = value
-    else:
-        setattr(target, last, value)
 
 
 def _raw(msg: Message) -> bytes:
@@ -201,12 +173,12 @@ def test_unknown_schema_version(cls: type[Message], version: int) -> None:
 @pytest.mark.parametrize("cls", ALL, ids=ids)
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf], ids=["nan", "inf", "-inf"])
 def test_non_finite_floats_anywhere(cls: type[Message], bad: float) -> None:
-    paths = _float_paths(example(cls))
+    paths = leaf_paths(example(cls), FieldDescriptor.CPPTYPE_DOUBLE)
     if cls not in (sm.JoinRequest, sm.Topology, sm.FaultCounters, sm.ScenarioInfo):  # no floats
         assert paths
     for path in paths:
         msg = example(cls)
-        _set_path(msg, path, bad)
+        set_path(msg, path, bad)
         _rejects(cls, _raw(msg), "non_finite")
         with pytest.raises(sm.EncodeError) as info:
             sm.encode(msg)
