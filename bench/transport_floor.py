@@ -6,7 +6,8 @@
 How much of bench/distributed.py's lockstep tick is Zenoh-Python and the process layout, and how
 much the swarm's own work (protobuf, controller, integrator)? A router, a plant and N agents run
 exactly the swarm's message pattern on the same ``swarm.transport.Bus`` (Zenoh config, QoS,
-declared publishers, queue subscriptions drained on the main thread, the CLI's Zenoh runtime)
+declared publishers, the agents' threading: each measurement answered on its subscriber's
+thread, the predecessor's states polled then; the CLI's Zenoh runtime)
 and ``swarm.keys``, and echo: per tick the plant puts N measurements (80 B) in UAV order; agent
 u answers its measurement with a command (790 B, a real Command with policy and telemetry) and
 then a state (90 B), which agent u+1 reads and drops; the plant waits for the N commands (2 s
@@ -65,7 +66,9 @@ def cpu_s(pid: int) -> float:
 
 
 def echo_agent(a: argparse.Namespace) -> int:
-    """UAV a.uav: a command then a state for each measurement; reads the predecessor's states."""
+    """UAV a.uav: a command then a state for each measurement, answered on the measurement's
+    subscriber thread; the predecessor's states wait in Zenoh and are read (then dropped) at
+    each measurement, as agents/agent.py does."""
     run, u = a.run_id, a.uav
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     gone_since: list[float | None] = [None]  # a token can vanish a while under load (1 s lease)
@@ -78,20 +81,22 @@ def echo_agent(a: argparse.Namespace) -> int:
     with Bus(mode=a.mode, connect=[a.connect], linger_s=0.5) as bus:
         bus.declare(skey, ckey)
         bus.subscribe_queue(keys.summary_key(run), inbox, "done")
-        if u > 1:
-            bus.subscribe_queue(keys.state_key(run, u - 1), inbox, "state")
-        bus.subscribe_queue(keys.measurement_key(run, u), inbox, "measurement")
+        states = bus.subscribe_polled(keys.state_key(run, u - 1)) if u > 1 else None
+
+        def on_measurement(_key: str, payload: bytes) -> None:
+            if states is not None:
+                states.poll(lambda _k, p: TICK.unpack_from(p))  # read, then dropped
+            (k,) = TICK.unpack_from(payload)
+            bus.put(ckey, TICK.pack(k) + cpad)
+            bus.put(skey, TICK.pack(k) + spad)
+
+        bus.subscribe(keys.measurement_key(run, u), on_measurement)
         bus.watch_liveliness(keys.alive_plant_key(run), on_plant)
         bus.token(keys.alive_uav_key(run, u))  # after the subscriptions, as agents/agent.py
         t_end = time.monotonic() + a.timeout_s
         while (now := time.monotonic()) < t_end and now - (gone_since[0] or now) < PLANT_GONE_S:
-            for tag, _key, payload in drain(inbox, 0.2):
-                (k,) = TICK.unpack_from(payload)  # a state is read, then dropped
-                if tag == "measurement":
-                    bus.put(ckey, TICK.pack(k) + cpad)
-                    bus.put(skey, TICK.pack(k) + spad)
-                elif tag == "done":
-                    return 0
+            if drain(inbox, 0.2):  # the run summary
+                return 0
     return 3  # the plant vanished or the timeout passed
 
 
