@@ -334,18 +334,27 @@ def serve(args: argparse.Namespace) -> int:
             keys.alive_wildcard(run_id),
             lambda k, alive: [a.on_plant_alive(k, alive) for a in agents],
         )
-        if n == 1:
-            return agents[0].run()
-        codes: list[int] = []
-        threads = [
-            threading.Thread(target=lambda a=a: codes.append(a.run()), name=f"uav-{a.uav_id}")
-            for a in agents
-        ]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join()
-        return max(codes, default=0)
+        return agents[0].run() if n == 1 else run_all(agents)
+
+
+def run_all(agents: list) -> int:
+    """Each agent's :meth:`Agent.run` on a thread of its own; the worst exit code, 1 for an agent
+    that raised (logged): the process must not exit 0 when one of its UAVs failed."""
+    codes: list[int] = []
+
+    def one(a) -> None:
+        try:
+            codes.append(a.run())
+        except BaseException:
+            log.exception("UAV %d failed", a.uav_id)
+            codes.append(1)
+
+    threads = [threading.Thread(target=one, args=(a,), name=f"uav-{a.uav_id}") for a in agents]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    return max(codes, default=0)
 
 
 def main(args: argparse.Namespace) -> int:

@@ -58,3 +58,20 @@ def test_measurements_and_main_thread_messages_are_handled_one_at_a_time():
     a.done.set()
     runner.join(5.0)
     assert len(overlaps) == 16 and max(overlaps) == 1
+
+
+def test_a_process_flying_several_uavs_fails_if_one_of_them_fails():
+    from agents.agent import run_all
+
+    class Fake:
+        def __init__(self, uav_id, outcome):
+            self.uav_id, self.outcome = uav_id, outcome
+
+        def run(self):
+            if isinstance(self.outcome, BaseException):
+                raise self.outcome
+            return self.outcome
+
+    assert run_all([Fake(1, 0), Fake(2, 0)]) == 0
+    assert run_all([Fake(1, 0), Fake(2, ZeroDivisionError("bug")), Fake(3, 0)]) == 1
+    assert run_all([Fake(1, 3), Fake(2, ZeroDivisionError("bug"))]) == 3
