@@ -33,13 +33,7 @@ from swarm import step_kernels as sk
 from swarm.command_hold import NO_POLICY, Policy
 from swarm.config import Scenario
 from swarm.errors import discrete_error_model, input_at
-from swarm.mpc import (
-    MpcProblem,
-    MpcWeights,
-    first_move_gain,
-    plan_rollout_nb,
-    shift_row_multipliers,
-)
+from swarm.mpc import MpcProblem, MpcWeights, first_move_gain, shift_row_multipliers
 from swarm.observer import DisturbanceObserver, compensation
 from swarm.qp import QPResult, QPStatus
 from swarm.solvers import WorkspaceSolver
@@ -47,26 +41,6 @@ from swarm.step_kernels import post_step_nb, pre_step_nb
 
 _NO_PREVIEW = np.zeros((0, 2))
 _NO_REFS = np.zeros((0, 5))
-
-
-def planned_commands(
-    du: np.ndarray, e: np.ndarray, u: np.ndarray, u_c: np.ndarray, u_d: np.ndarray,
-    v_r: float, w_r: float, dt_s: float, v_min: float, v_max: float, w_max: float,
-    preview: np.ndarray | None = None,
-) -> np.ndarray:  # fmt: skip
-    """(Nc - 1, 2) planned (v [m/s], omega [rad/s]) from the optimal du (2 Nc,).
-
-    e (3,), u, u_c, u_d (2,) of tick k. The reference speeds are held over the horizon, as in
-    the MPC's prediction, unless ``preview`` (M, 2) gives those of ticks k+1 .. k+M [m/s,
-    rad/s] (a follower knows its next D references: its predecessor broadcast them already);
-    beyond M the last one is held."""
-    steps = np.ascontiguousarray(du, dtype=float).reshape(-1, 2)
-    out = np.empty((len(steps) - 1, 2))
-    pv = _NO_PREVIEW if preview is None else np.asarray(preview, dtype=float)
-    plan_rollout_nb(steps, np.asarray(e, dtype=float), np.asarray(u, dtype=float),
-                    np.asarray(u_c, dtype=float), np.asarray(u_d, dtype=float), float(v_r),
-                    float(w_r), pv, dt_s, v_min, v_max, w_max, out)  # fmt: skip
-    return out
 
 
 def mpc_weights(sc: Scenario) -> MpcWeights:
@@ -107,7 +81,7 @@ class ControlStep:
     d_hat: np.ndarray
     qp: QPResult
     step_time_s: float
-    plan: np.ndarray  # (Nc - 1, 2) planned (v, omega) for ticks k+1.. (see planned_commands)
+    plan: np.ndarray  # (Nc - 1, 2) planned (v, omega) for ticks k+1.. (see Controller.step)
     policy: Policy = NO_POLICY  # for ticks k+1.. (see Controller._policy)
 
 
@@ -191,16 +165,13 @@ class Controller:
         if self.observer is not None:
             self.observer.z = None
 
-    def _close_sample(self, applied: tuple[float, float] | None) -> None:
-        """Advance the observer over the previous sample (eq 28) with the input applied:
-        ours, or ``applied`` (v [m/s], omega [rad/s]) when the plant held another command."""
+    def _close_sample(self) -> None:
+        """Advance the observer over the previous sample (eq 28) with our input, flown over it
+        (a sample the plant flew another input over is closed by the pre-step instead)."""
         if self._pending is None:
             return
-        d_hat, e, u_c, u_d, v_r, w_r = self._pending
+        d_hat, e, u_c, _, v_r, w_r = self._pending
         self._pending = None
-        if applied is not None:
-            u_c = input_at(v_r, w_r, e, *applied)
-            self.u_prev = u_c - u_d  # the MPC input this applied input corresponds to
         if self.observer is not None:
             self.observer.advance(d_hat, e, u_c, v_r, w_r)
 
@@ -230,7 +201,7 @@ class Controller:
                 self.observer.z = None
             return
         d_hat, e, u_c, _, v_r, w_r = self._pending
-        self._close_sample(None)
+        self._close_sample()
         dt = self.sc.scenario.dt_s
         for i in range(gap):
             a_bar, b_bar = discrete_error_model(v_r, w_r, dt)
@@ -263,7 +234,7 @@ class Controller:
         applied : the (v, omega) the plant applied over the previous sample if it was not the
         command of our previous step (None: it was); gap_ticks : samples since our previous
         step whose measurements were lost (0: none); preview : (M, 2) the reference speeds of the
-        next ticks if known (for the plan, see :func:`planned_commands`); gap_refs : (gap, 2) the
+        next ticks if known (for the plan, held beyond them); gap_refs : (gap, 2) the
         reference speeds of the unmeasured samples, if known; refs : (M, 5) the references of
         ticks k+1 .. k+M if known (for the policy, see :meth:`_policy`).
 
@@ -304,6 +275,12 @@ class Controller:
         o = out.copy()
         e, d_hat = o[sk.O_E : sk.O_E + 3], o[sk.O_DHAT : sk.O_DHAT + 2]
         u, u_c = o[sk.O_U : sk.O_U + 2], o[sk.O_UC : sk.O_UC + 2]
+        # The plan (swarm.mpc.plan_rollout_nb): the commands the MPC plans for ticks k+1 ..
+        # k+Nc-1, u(k+j) = u(k) + sum du (eq 19 continued), e rolled forward with the model it
+        # used (eq 5). Sent with the command so that the plant can fly it while commands are
+        # lost (networked MPC): holding the last command instead excites the heading loop's
+        # alternating mode (a held command of the wrong sign; measured: 20 % loss diverges
+        # with a hold, not with the plan).
         if solved and n_c >= 2:
             plan = o[sk.O_PLAN : sk.O_PLAN + 2 * (n_c - 1)].reshape(n_c - 1, 2)
         else:

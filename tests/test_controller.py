@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from swarm import config
-from swarm.controller import Controller, planned_commands
+from swarm.controller import Controller
 from swarm.errors import discrete_error_model, tracking_error
-from swarm.mpc import first_move_gain
+from swarm.mpc import first_move_gain, plan_rollout_nb
 
 OMEGA = 2 * math.pi / 200  # the paper's circle
 V_R = 500 * OMEGA
@@ -121,15 +121,18 @@ def test_a_gap_within_the_plan_keeps_estimating(sc):
 
 @pytest.mark.parametrize("preview", [None, np.array([[7.0, 0.05], [8.0, -0.02]])])
 def test_plan_rolls_the_error_model_forward_by_hand(preview):
-    """planned_commands (compiled) against the plan written out by hand: e(k+j) = A e + B u_c
-    (eq 5) at the reference speeds of the tick, u(k+j) = u(k+j-1) + du_j (eq 19), the command
-    v_r cos(theta_e) - u_c1, omega_r - u_c2 saturated; the preview's speeds, the last held."""
+    """The plan's roll-out (swarm.mpc.plan_rollout_nb) against the plan written out by hand:
+    e(k+j) = A e + B u_c (eq 5) at the reference speeds of the tick, u(k+j) = u(k+j-1) + du_j
+    (eq 19), the command v_r cos(theta_e) - u_c1, omega_r - u_c2 saturated; the preview's
+    speeds, the last held."""
     dt, v_r, w_r = 0.5, 6.0, 0.03
     du = np.array([0.1, -0.02, 0.05, 0.01, -0.2, 0.03, 0.02, -0.04])  # Nc = 4
     e, u, u_c, u_d = (np.array([0.4, -0.3, 0.05]), np.array([0.2, 0.01]),
                       np.array([0.25, 0.0]), np.array([0.05, -0.01]))  # fmt: skip
     limits = (3.0, 9.0, 0.025)
-    plan = planned_commands(du, e, u, u_c, u_d, v_r, w_r, dt, *limits, preview)
+    plan = np.empty((3, 2))
+    pv = np.zeros((0, 2)) if preview is None else preview
+    plan_rollout_nb(du.reshape(-1, 2), e, u, u_c, u_d, v_r, w_r, pv, dt, *limits, plan)
     want, vr, wr = [], v_r, w_r
     for j in range(1, 4):
         a, b = discrete_error_model(vr, wr, dt)
