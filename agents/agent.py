@@ -8,11 +8,12 @@ order.
 
 Threads: the measurement is handled on its subscriber's thread and topology and summary
 messages on the main thread (which also watches for a signal and for the plant's departure),
-one at a time (``Agent.work``); the predecessor's states on their subscriber's thread take only
-the buffer's condition, on which the measurement's handler waits for them. Handling the
-measurement where it arrives instead of queueing it for the main thread saved a thread
-hand-off per tick: the N = 3 lockstep tick 1.20 -> 1.07 ms (medians of six interleaved
-pairs, bench/distributed.py) and 11 % of an agent's CPU.
+one at a time (``Agent.work``). The predecessor's states wait in Zenoh and are taken by the
+measurement's handler (``Bus.subscribe_polled``); only a receive-side fault rule that delays
+them delivers them from its timer thread, hence ``Agent.pilot_lock``. Handling the measurement
+where it arrives instead of queueing it for the main thread saved a thread hand-off per tick:
+the N = 3 lockstep tick 1.20 -> 1.07 ms (medians of six interleaved pairs,
+bench/distributed.py) and 11 % of an agent's CPU.
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ class Agent:
         self.sc = cfg.loads(reply.scenario_toml)
         self.pilot = Pilot(self.sc, solver)
         self.dt = self.sc.scenario.dt_s
-        self.cond = threading.Condition()
+        self.pilot_lock = threading.Lock()  # the handler's vs a fault timer's delivered state
         self.inbox = inbox
         self.drops = msg.DropCounter()
         self.pred_sub = None
@@ -109,7 +110,7 @@ class Agent:
         if self.pred_sub is not None:
             self.bus.unsubscribe(self.pred_sub.subscriber)
             self.pred_sub = None
-        with self.cond:
+        with self.pilot_lock:
             self.pilot.relink(pred_id, tick)
         if pred_id:
             self.pred_sub = self.bus.subscribe_polled(keys.state_key(self.run_id, pred_id))
@@ -124,9 +125,8 @@ class Agent:
         s = msg.try_decode(msg.AgentState, payload, self.drops, run_id=self.run_id, log=log)
         if s is None:
             return
-        with self.cond:
+        with self.pilot_lock:
             self.pilot.on_agent_state(s)
-            self.cond.notify_all()
 
     def on_plant_alive(self, key: str, alive: bool) -> None:
         try:
@@ -153,7 +153,7 @@ class Agent:
             return
         t_end = time.monotonic() + self.wait_s
         while True:
-            with self.cond:
+            with self.pilot_lock:
                 if ready():
                     return
             if time.monotonic() >= t_end:
@@ -166,7 +166,7 @@ class Agent:
         if k <= self.pilot.last_tick:
             return  # duplicate or from the past
         self._wait_for_reference(k)
-        with self.cond:
+        with self.pilot_lock:
             out = self.pilot.on_measurement(m)
         if out is None:
             return
