@@ -246,7 +246,11 @@ class Agent:
                 self.on_measurement(m)
         elif tag == "topology":
             t = msg.try_decode(msg.Topology, payload, self.drops, run_id=self.run_id, log=log)
-            if t is None:
+            # The plant publishes tick k's topology before tick k's measurements, from the same
+            # chain; measurements are handled on their own thread, so a topology can be handled
+            # after a later measurement. Once a measurement of its tick or later has been
+            # handled it says nothing new, and an older one would re-link to a stale chain.
+            if t is None or t.header.tick <= self.pilot.last_tick:
                 return
             links = {ln.uav_id: ln.predecessor_id for ln in t.links}
             if self.uav_id in links and links[self.uav_id] != self.pred_id:

@@ -75,3 +75,32 @@ def test_a_process_flying_several_uavs_fails_if_one_of_them_fails():
     assert run_all([Fake(1, 0), Fake(2, 0)]) == 0
     assert run_all([Fake(1, 0), Fake(2, ZeroDivisionError("bug")), Fake(3, 0)]) == 1
     assert run_all([Fake(1, 3), Fake(2, ZeroDivisionError("bug"))]) == 3
+
+
+def _topology(tick: int, links: dict[int, int]) -> bytes:
+    from swarm import messages as msg
+
+    t = msg.new(msg.Topology, "run", tick, tick * 10**8, reason="membership")
+    for u, p in links.items():
+        t.links.add(uav_id=u, predecessor_id=p)
+    return msg.encode(t)
+
+
+def test_a_topology_older_than_the_last_measurement_does_not_relink():
+    """Topology (main thread) and measurements (their own thread) are not handled in arrival
+    order: a topology of tick k handled after the measurement of tick >= k says nothing the
+    measurement did not, and an older chain must not undo a re-link the measurement made."""
+    from swarm import messages as msg
+
+    class Pilot:
+        last_tick, pred_id = 40, 3
+
+    a = _bare_agent()
+    a.uav_id, a.run_id, a.pilot, a.drops = 4, "run", Pilot(), msg.DropCounter()
+    relinks: list[tuple[int, int]] = []
+    a._relink = lambda pred, tick: relinks.append((pred, tick))
+    for tick in (12, 39, 40):  # 4 followed 2 before UAV 3 joined between them at tick 30
+        a.handle(("topology", "k", _topology(tick, {2: 1, 4: 2})))
+    assert relinks == []
+    a.handle(("topology", "k", _topology(41, {2: 1, 4: 2})))  # 3 departed at tick 41
+    assert relinks == [(2, 41)]
