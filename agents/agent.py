@@ -114,7 +114,9 @@ class Agent:
             self.pilot.relink(pred_id, tick)
         if pred_id:
             self.pred_sub = self.bus.subscribe_polled(keys.state_key(self.run_id, pred_id))
-        log.info("UAV %d follows %s", self.uav_id, pred_id or "the mission trajectory")
+        log.info(
+            "UAV %d follows %s from tick %d", self.uav_id, pred_id or "the mission trajectory", tick
+        )
 
     def _take_states(self) -> None:
         """The predecessor's states received since the last look (they wait in Zenoh)."""

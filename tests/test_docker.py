@@ -346,19 +346,26 @@ def test_scaling_and_crash_restart(project):
         # several places up the chain, may need longer than the run has left). A follower
         # that lost its predecessor and did not re-link ends hundreds of metres off.
         survivors = set(summary["joins"]) - set(summary["departures"])
-        assert len(survivors) == 3, "the leader and two followers remain"
         errors = {
             u["id"]: (u["final_error_m"], u["rms_error_second_half_m"])
             for u in summary["uavs"]
             if u["id"] in survivors
         }
         timeline = re.findall(r"UAV \d+ (?:flies from|departed at) tick \d+", logs)
-        print(f"\nscaling run: joins {summary['joins']}, departures {summary['departures']}, "
-              f"survivors (final, 2nd-half RMS) [m] {errors}; {timeline}")  # fmt: skip
-        for uav, (final, rms) in errors.items():
-            assert final < RELINKED_M or final < min(rms, CLOSING_M), (
-                f"UAV {uav}: {errors}; {timeline}"
+        # What the plant saw and what each surviving agent re-linked to, and when: a failure
+        # must say why.
+        story = (
+            f"joins {summary['joins']}, departures {summary['departures']}, survivors "
+            f"(final, 2nd-half RMS) [m] {errors}; {timeline}; agents: "
+            f"{re.findall(r'UAV [0-9]+ follows .*', p.logs('follower'))}; plant: "
+            + "; ".join(
+                re.findall(r"UAV \d+ (?:departed|joined as|removed).*|.*never showed.*", logs)
             )
+        )
+        print(f"\nscaling run: {story}")
+        assert len(survivors) == 3, f"the leader and two followers remain: {story}"
+        for uav, (final, rms) in errors.items():
+            assert final < RELINKED_M or final < min(rms, CLOSING_M), f"UAV {uav}: {story}"
     finally:
         p.down()
     assert p.leftovers() == {"containers": [], "networks": [], "volumes": []}
