@@ -5,11 +5,12 @@
 For each fleet size N: a router, the plant and N agents on loopback, lockstep, the paper
 scenario (N UAVs). The plant measures each tick from publishing the measurements to the
 last command in. RSS (and USS, the memory unique to the process) of every agent is sampled
-every 0.5 s while the plant ticks (the agents exit on the summary, before the plant does).
-CPU time per tick of the plant, the router and the agents is read from /proc (ns, every
-thread) between ticks 20 and K-10 (K ticks): on a shared 2-core machine it is steadier than the
-wall-clock tick times. Right after each N, the transport floor of that N (bench/transport_floor.py:
-the same processes and messages, agents that compute nothing), and the ratio of the two ticks.
+at ticks 20 and K-10 and at the last tick (K ticks; the agents exit on the summary, before the
+plant does). CPU time per tick of the plant, the router and the agents is read from /proc (ns,
+every thread) at ticks 20 and K-10: on a shared 2-core machine it is steadier than the
+wall-clock tick times. /proc is read at those ticks only, so as not to load the cores measured.
+Right after each N, the transport floor of that N (bench/transport_floor.py: the same
+processes and messages, agents that compute nothing), and the ratio of the two ticks.
 Each N runs twice by default (``--cpu-latency both``): as is, then with this process holding a
 CPU wake-up latency request of 0 us (``swarm.cpu_latency``, what ``--cpu-latency-us 0`` does in
 the swarm): the idle cores poll instead of halting, and each thread wakes warm.
@@ -104,7 +105,6 @@ def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) 
     # the agents exit as soon as the summary arrives, usually before the plant's own exit,
     # and run the Fig 9 trace before that.
     last_mem: dict[int, tuple[float, float]] = {}
-    t_sample = 0.0
 
     def sample() -> None:
         for a in agents:
@@ -113,20 +113,21 @@ def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) 
                 last_mem[a.pid] = m
 
     ticks = round(duration_s / PAPER_DT_S)
-    marks = []  # (tick, {process: cpu s}): the first mark at tick >= 20, the last <= K - 10
+    # CPU is read at two ticks only, memory there and at the end: reading every process's
+    # /proc every 10 ticks and smaps every 0.5 s took 5 % of the machine at N = 50 (perf), on
+    # the cores the swarm needs. The plant prints PROGRESS every 10 ticks.
+    first_mark, last_mark = 20, max(20, (ticks - 10) // 10 * 10)
+    marks = []  # (tick, {process: cpu s})
     summary = None
     for line in plant.stdout:
         if line.startswith("PROGRESS "):
             k = int(line.split()[1])
-            if k >= ticks or time.monotonic() - t_sample >= 0.5:
-                sample()
-                t_sample = time.monotonic()
-            if 20 <= k <= ticks - 10:
+            if k in (first_mark, last_mark) and (not marks or k > marks[0][0]):
                 cpu = {"plant": cpu_s(plant.pid), "router": cpu_s(procs[0].pid)}
                 cpu.update({a.pid: cpu_s(a.pid) for a in agents})
-                marks[1:] = [(k, cpu)] if marks else []
-                if not marks:
-                    marks.append((k, cpu))
+                marks.append((k, cpu))
+            if k in (first_mark, last_mark) or k >= ticks:
+                sample()
         elif line.startswith("SUMMARY "):
             summary = json.loads(line[len("SUMMARY ") :])
     plant.wait()
