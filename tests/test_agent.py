@@ -99,8 +99,10 @@ def test_a_topology_older_than_the_last_measurement_does_not_relink():
     a.uav_id, a.run_id, a.pilot, a.drops = 4, "run", Pilot(), msg.DropCounter()
     relinks: list[tuple[int, int]] = []
     a._relink = lambda pred, tick: relinks.append((pred, tick))
-    for tick in (12, 39, 40):  # 4 followed 2 before UAV 3 joined between them at tick 30
+    # Topologies from ticks whose measurements were handled already, with a chain in which 4
+    # followed 2 (the measurements since said 3): late, they must not re-link.
+    for tick in (12, 39, 40):
         a.handle(("topology", "k", _topology(tick, {2: 1, 4: 2})))
     assert relinks == []
-    a.handle(("topology", "k", _topology(41, {2: 1, 4: 2})))  # 3 departed at tick 41
+    a.handle(("topology", "k", _topology(41, {2: 1, 4: 2})))  # newer: 3 departed at tick 41
     assert relinks == [(2, 41)]
