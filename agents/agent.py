@@ -98,7 +98,14 @@ class Agent:
         self.failure: BaseException | None = None
         self.plant_gone_since: float | None = None
         self.wait_s = min(2.0, 0.5 * self.dt)
+        # The predecessor's newest tick when a wait for its state last ran out (None: it did
+        # not): a silent predecessor is waited for once, not at every tick (see
+        # _wait_for_reference).
+        self._waited_out_at: int | None = None
         self._trace_qp: tuple | None = None
+        # The tick of the newest chain information applied (a measurement's predecessor or a
+        # topology): older information must not re-link (see handle).
+        self.chain_tick = -1
         self._relink(reply.predecessor_id, 0)
 
     @property
@@ -112,6 +119,7 @@ class Agent:
             self.pred_sub = None
         with self.pilot_lock:
             self.pilot.relink(pred_id, tick)
+        self._waited_out_at = None
         if pred_id:
             self.pred_sub = self.bus.subscribe_polled(keys.state_key(self.run_id, pred_id))
         log.info(
@@ -141,11 +149,19 @@ class Agent:
     # ------------------------------------------------------------------ control
     def _wait_for_reference(self, k: int) -> None:
         """Take the predecessor's states, and give its state of tick k - D a moment to arrive
-        before bridging it (it is there already but after a loss, a join or a re-link)."""
+        before bridging it (it is there already but after a loss, a join or a re-link).
+
+        Once a wait has run out, the predecessor is not waited for again until a state of it
+        arrives: a hung or partitioned predecessor otherwise cost every tick the whole wait,
+        and in real time (at 10x: 5 ticks per wait) the agent fell ever further behind the
+        plant, flying stale measurements (measured with ``swarm up --chaos stop:2@10-60``)."""
         self._take_states()
         if self.pred_id == 0:
             return
         buf = self.pilot.buffer
+        if self._waited_out_at is not None and buf.latest_tick == self._waited_out_at:
+            return  # still silent
+        self._waited_out_at = None
         j = buf.wanted_tick(k)
         if j >= self.pilot.subscribed_from_tick:  # a later state arrived: j's is lost
             ready = lambda: buf.has(j) or buf.latest_tick > j  # noqa: E731
@@ -159,6 +175,7 @@ class Agent:
                 if ready():
                     return
             if time.monotonic() >= t_end:
+                self._waited_out_at = buf.latest_tick
                 return
             time.sleep(STATE_POLL_S)
             self._take_states()
@@ -243,8 +260,13 @@ class Agent:
         if tag == "measurement":
             m = msg.try_decode(msg.Measurement, payload, self.drops, run_id=self.run_id, log=log)
             if m is not None and m.header.uav_id == self.uav_id:
-                if m.predecessor_id != self.pred_id:  # the plant's chain wins
-                    self._relink(m.predecessor_id, m.header.tick)
+                # The plant's chain wins, unless a newer topology said otherwise: an agent
+                # behind the plant must not re-link back to a departed predecessor.
+                k = m.header.tick
+                if k >= self.chain_tick:
+                    self.chain_tick = k
+                    if m.predecessor_id != self.pred_id:
+                        self._relink(m.predecessor_id, k)
                 self.on_measurement(m)
         elif tag == "topology":
             t = msg.try_decode(msg.Topology, payload, self.drops, run_id=self.run_id, log=log)
@@ -252,8 +274,9 @@ class Agent:
             # chain; measurements are handled on their own thread, so a topology can be handled
             # after a later measurement. Once a measurement of its tick or later has been
             # handled it says nothing new, and an older one would re-link to a stale chain.
-            if t is None or t.header.tick <= self.pilot.last_tick:
+            if t is None or t.header.tick <= self.chain_tick:
                 return
+            self.chain_tick = t.header.tick
             links = {ln.uav_id: ln.predecessor_id for ln in t.links}
             if self.uav_id in links and links[self.uav_id] != self.pred_id:
                 self._relink(links[self.uav_id], self.pilot.last_tick + 1)

@@ -97,6 +97,7 @@ def test_a_topology_older_than_the_last_measurement_does_not_relink():
 
     a = _bare_agent()
     a.uav_id, a.run_id, a.pilot, a.drops = 4, "run", Pilot(), msg.DropCounter()
+    a.chain_tick = 40  # the measurement of tick 40 said: 4 follows 3
     relinks: list[tuple[int, int]] = []
     a._relink = lambda pred, tick: relinks.append((pred, tick))
     # Topologies from ticks whose measurements were handled already, with a chain in which 4
@@ -106,3 +107,119 @@ def test_a_topology_older_than_the_last_measurement_does_not_relink():
     assert relinks == []
     a.handle(("topology", "k", _topology(41, {2: 1, 4: 2})))  # newer: 3 departed at tick 41
     assert relinks == [(2, 41)]
+
+
+class _Sample:
+    def __init__(self, key: str, payload: bytes) -> None:
+        self.key_expr, self._payload = key, payload
+
+    @property
+    def payload(self):
+        return self
+
+    def to_bytes(self) -> bytes:
+        return self._payload
+
+
+class _FakeBus:
+    """What an Agent uses of a Bus: puts recorded, the predecessor's states fed by the test."""
+
+    faults = None
+
+    def __init__(self) -> None:
+        self.puts: list[tuple[str, bytes]] = []
+        self.states: list[_Sample] = []
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.puts.append((key, payload))
+
+    def unsubscribe(self, sub) -> None:
+        pass
+
+    def subscribe_polled(self, key: str, capacity: int = 64):
+        from swarm.transport import PolledSubscription
+
+        bus = self
+
+        class Sub:
+            def try_recv(self):
+                return bus.states.pop(0) if bus.states else None
+
+        return PolledSubscription(self, Sub())
+
+
+def _follower(pred_id: int = 1):
+    """A real Agent (UAV 2, the paper scenario) on a fake bus."""
+    from swarm import config as cfg
+    from swarm import messages as msg
+
+    reply = msg.new(
+        msg.JoinReply, "run", 0, 0, accepted=True, uav_id=2, predecessor_id=pred_id,
+        scenario_toml=cfg.dumps(cfg.load("paper")),
+    )  # fmt: skip
+    bus = _FakeBus()
+    return Agent(bus, "run", reply, None, queue.SimpleQueue()), bus
+
+
+def _measurement(k: int, pred_id: int = 1) -> bytes:
+    from swarm import messages as msg
+
+    m = msg.new(
+        msg.Measurement, "run", k, k * 500_000_000, 2, x_m=-40.0 + 7.85 * k, y_m=0.0,
+        theta_rad=0.0, predecessor_id=pred_id,
+    )  # fmt: skip
+    return msg.encode(m)
+
+
+def _state(k: int, uav: int = 1) -> _Sample:
+    from swarm import keys
+    from swarm import messages as msg
+
+    s = msg.new(
+        msg.AgentState, "run", k, k * 500_000_000, uav, x_m=7.85 * k, y_m=0.0, theta_rad=0.0,
+        v_mps=15.7, omega_radps=0.0,
+    )  # fmt: skip
+    return _Sample(keys.state_key("run", uav), msg.encode(s))
+
+
+def test_a_silent_predecessor_is_waited_for_once_not_at_every_tick():
+    """A hung predecessor cost every tick the whole wait for its state; in real time the agent
+    fell behind the plant (swarm up --chaos stop). Once a wait runs out, the next ticks bridge
+    at once, until a state arrives again."""
+    import time
+
+    a, bus = _follower()
+    a.wait_s = 0.2
+    for k in range(6):  # the predecessor's states of ticks 0..5 arrive, then it goes silent
+        bus.states.append(_state(k))
+        a.handle(("measurement", "k", _measurement(k)))
+    took = []
+    for k in range(6, 12):
+        t = time.monotonic()
+        a.handle(("measurement", "k", _measurement(k)))
+        took.append(time.monotonic() - t)
+    assert max(took[:3]) < 0.1, took  # ticks 6-8 track states 3-5 (D = 3): in the buffer
+    assert took[3] >= 0.2, took  # tick 9 waits for state 6, which never comes
+    assert max(took[4:]) < 0.1, took  # still silent: bridged at once
+    assert len(bus.puts) == 2 * 12  # a command and a state for every measurement
+    bus.states.append(_state(12))  # back: its next missing state is waited for again
+    a.handle(("measurement", "k", _measurement(12)))
+    t = time.monotonic()
+    a.handle(("measurement", "k", _measurement(16)))
+    assert time.monotonic() - t >= 0.2
+
+
+def test_a_measurement_older_than_the_last_topology_does_not_relink():
+    """An agent behind the plant handles measurements from before a departure after the
+    topology that announced it: they must not re-link it back to the departed UAV."""
+    a, _bus = _follower(pred_id=3)
+    a.wait_s = 0.0
+    for k in range(5):
+        a.handle(("measurement", "k", _measurement(k, pred_id=3)))
+    a.handle(("topology", "k", _topology(40, {1: 0, 2: 1})))  # 3 departed at tick 40
+    assert a.pred_id == 1
+    a.handle(("measurement", "k", _measurement(5, pred_id=3)))  # late, from before
+    assert a.pred_id == 1
+    a.handle(("measurement", "k", _measurement(41, pred_id=1)))
+    a.handle(("measurement", "k", _measurement(42, pred_id=4)))  # newer: the chain changed
+    assert a.pred_id == 4
