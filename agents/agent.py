@@ -272,8 +272,9 @@ class Agent:
             t = msg.try_decode(msg.Topology, payload, self.drops, run_id=self.run_id, log=log)
             # The plant publishes tick k's topology before tick k's measurements, from the same
             # chain; measurements are handled on their own thread, so a topology can be handled
-            # after a later measurement. Once a measurement of its tick or later has been
-            # handled it says nothing new, and an older one would re-link to a stale chain.
+            # after a later measurement. Once a measurement or topology of its tick or later
+            # has been handled it says nothing new, and an older one would re-link to a stale
+            # chain.
             if t is None or t.header.tick <= self.chain_tick:
                 return
             self.chain_tick = t.header.tick

@@ -174,18 +174,20 @@ class Bus:
     def subscribe(self, key_expr: str, callback: Callback) -> Any:
         """Call ``callback(key, payload)`` for each sample on ``key_expr``, on a thread of the
         subscriber's own (one sample at a time)."""
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            faults = self.faults  # may be set after the subscription (an agent, at its join)
-            if faults is not None:
-                faults.on_receive(str(sample.key_expr), sample.payload.to_bytes(), callback)
-            else:
-                callback(str(sample.key_expr), sample.payload.to_bytes())
-
-        sub = self.session.declare_subscriber(key_expr, on_sample)
+        sub = self.session.declare_subscriber(key_expr, lambda s: self.deliver(s, callback))
         with self._lock:
             self._entities.append(sub)
         return sub
+
+    def deliver(self, sample: zenoh.Sample, callback: Callback) -> None:
+        """``callback(key, payload)`` for a received sample, through the receive-side fault
+        rules if any (pushed and polled subscriptions alike)."""
+        key, payload = str(sample.key_expr), sample.payload.to_bytes()
+        faults = self.faults  # may be set after the subscription (an agent, at its join)
+        if faults is not None:
+            faults.on_receive(key, payload, callback)
+        else:
+            callback(key, payload)
 
     def subscribe_polled(self, key_expr: str, capacity: int = 64) -> PolledSubscription:
         """Keep the samples on ``key_expr`` in Zenoh until :meth:`PolledSubscription.poll`
@@ -266,12 +268,7 @@ class PolledSubscription:
         n = 0
         while (sample := self.subscriber.try_recv()) is not None:
             n += 1
-            key, payload = str(sample.key_expr), sample.payload.to_bytes()
-            faults = self._bus.faults
-            if faults is not None:
-                faults.on_receive(key, payload, callback)
-            else:
-                callback(key, payload)
+            self._bus.deliver(sample, callback)
         return n
 
 

@@ -136,6 +136,11 @@ class _FakeBus:
     def unsubscribe(self, sub) -> None:
         pass
 
+    def deliver(self, sample, callback) -> None:
+        from swarm.transport import Bus
+
+        Bus.deliver(self, sample, callback)  # type: ignore[arg-type]
+
     def subscribe_polled(self, key: str, capacity: int = 64):
         from swarm.transport import PolledSubscription
 
