@@ -19,6 +19,7 @@ bench/distributed.py) and 11 % of an agent's CPU.
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import os
 import queue
@@ -27,6 +28,8 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -50,6 +53,8 @@ STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
                 4: pb.SOLVER_STATUS_INVALID_INPUT}  # fmt: skip
 PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
 STATE_POLL_S = 2e-4  # waiting for a late predecessor state: look again this often
+# No measurement for this long while flying: ask the plant for its chain (were we removed?).
+SILENT_S = 1.0
 
 
 class JoinFailed(RuntimeError):
@@ -82,31 +87,72 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
 
 class Agent:
     def __init__(
-        self, bus: Bus, run_id: str, reply, solver: str | None, inbox: queue.SimpleQueue
+        self,
+        bus: Bus,
+        run_id: str,
+        reply,
+        solver: str | None,
+        inbox: queue.SimpleQueue,
+        rejoin: Callable[[], Any] | None = None,
     ) -> None:
-        self.bus, self.run_id = bus, run_id
-        self.uav_id = reply.uav_id
-        self.sc = cfg.loads(reply.scenario_toml)
-        self.pilot = Pilot(self.sc, solver)
-        self.dt = self.sc.scenario.dt_s
+        """``reply``: the plant's JoinReply; ``rejoin()``: the same join asked again (a new
+        JoinReply, or JoinFailed), for when the plant removed this agent's UAV."""
+        self.bus, self.run_id, self.solver = bus, run_id, solver
         self.pilot_lock = threading.Lock()  # the handler's vs a fault timer's delivered state
         self.inbox = inbox
+        self.rejoin = rejoin
         self.drops = msg.DropCounter()
         self.pred_sub = None
         self.done = threading.Event()
         self.work = threading.Lock()  # measurement vs topology/summary handling (two threads)
         self.failure: BaseException | None = None
         self.plant_gone_since: float | None = None
+        self._trace_qp: tuple | None = None
+        self._wired: list[Any] = []
+        # The tick of the newest chain information applied (a measurement's predecessor or a
+        # topology): older information must not re-link (see handle).
+        self.chain_tick = -1
+        self._adopt(reply, 0)
+
+    def _adopt(self, reply, from_tick: int) -> None:
+        """Fly the UAV ``reply`` assigned: at the start, and again after a rejoin."""
+        self.uav_id = reply.uav_id
+        self.joined_tick = reply.header.tick
+        self.sc = cfg.loads(reply.scenario_toml)
+        self.pilot = Pilot(self.sc, self.solver)
+        self.dt = self.sc.scenario.dt_s
         self.wait_s = min(2.0, 0.5 * self.dt)
         # The predecessor's newest tick when a wait for its state last ran out (None: it did
         # not): a silent predecessor is waited for once, not at every tick (see
         # _wait_for_reference).
         self._waited_out_at: int | None = None
-        self._trace_qp: tuple | None = None
-        # The tick of the newest chain information applied (a measurement's predecessor or a
-        # topology): older information must not re-link (see handle).
-        self.chain_tick = -1
-        self._relink(reply.predecessor_id, 0)
+        # Membership (see _check_membership): when the last measurement of ours arrived (None:
+        # none yet, the run may not have started) and the plant's chain was last asked for;
+        # the tick of a topology without our UAV.
+        self.measured_at: float | None = None
+        self.asked_at = 0.0
+        self.removed_at_tick: int | None = None
+        self._relink(reply.predecessor_id, from_tick)
+
+    def wire(self) -> None:
+        """Publishers, the measurement subscription and the liveliness token of our UAV."""
+        u = self.uav_id
+        self.bus.declare(keys.state_key(self.run_id, u), keys.command_key(self.run_id, u))
+        self._wired = [
+            self.bus.subscribe(keys.measurement_key(self.run_id, u), self.on_measurement_sample),
+            self.bus.token(keys.alive_uav_key(self.run_id, u)),
+        ]
+
+    def unwire(self) -> None:
+        """Undo :meth:`wire` (and the predecessor's subscription)."""
+        for entity in self._wired:
+            self.bus.unsubscribe(entity)
+        self._wired = []
+        self.bus.undeclare(keys.state_key(self.run_id, self.uav_id))
+        self.bus.undeclare(keys.command_key(self.run_id, self.uav_id))
+        if self.pred_sub is not None:
+            self.bus.unsubscribe(self.pred_sub.subscriber)
+            self.pred_sub = None
 
     @property
     def pred_id(self) -> int:
@@ -260,6 +306,7 @@ class Agent:
         if tag == "measurement":
             m = msg.try_decode(msg.Measurement, payload, self.drops, run_id=self.run_id, log=log)
             if m is not None and m.header.uav_id == self.uav_id:
+                self.measured_at = time.monotonic()
                 # The plant's chain wins, unless a newer topology said otherwise: an agent
                 # behind the plant must not re-link back to a departed predecessor.
                 k = m.header.tick
@@ -279,12 +326,57 @@ class Agent:
                 return
             self.chain_tick = t.header.tick
             links = {ln.uav_id: ln.predecessor_id for ln in t.links}
-            if self.uav_id in links and links[self.uav_id] != self.pred_id:
+            if self.uav_id not in links:
+                # Removed (our token was gone longer than the plant's departure grace: a hang,
+                # a partition), unless the chain is from before our join.
+                if t.header.tick > self.joined_tick:
+                    self.removed_at_tick = t.header.tick
+            elif links[self.uav_id] != self.pred_id:
                 self._relink(links[self.uav_id], self.pilot.last_tick + 1)
         elif tag == "summary" and msg.try_decode(
             msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log
         ):
             self.done.set()
+
+    # ------------------------------------------------------------------ membership
+    def _check_membership(self) -> None:
+        """Join again if the plant removed our UAV. A topology without it says so; but one
+        published while we were hung or cut off is lost to us, so after SILENT_S without a
+        measurement (while the plant lives) we ask the plant for its chain. Before, an agent
+        removed that way idled until the end of the run (measured: ``swarm up --chaos
+        stop:2@40-100 --realtime --speed 10``)."""
+        now = time.monotonic()
+        if (
+            self.removed_at_tick is None
+            and self.measured_at is not None
+            and self.plant_gone_since is None
+            and now - max(self.measured_at, self.asked_at) > SILENT_S
+        ):
+            self.asked_at = now
+            for raw in self.bus.query(keys.topology_key(self.run_id), b"", timeout_s=1.0):
+                with self.work:
+                    self.handle(("topology", "", raw))
+        if self.removed_at_tick is not None and self.rejoin is not None and not self.done.is_set():
+            self._rejoin()
+
+    def _rejoin(self) -> None:
+        old, tick = self.uav_id, self.removed_at_tick
+        log.warning(
+            "UAV %d was removed from the run at tick %d (its liveliness was gone longer than the "
+            "plant's departure grace); joining again",
+            old,
+            tick,
+        )
+        self.unwire()  # not under self.work: the measurement's handler may be waiting for it
+        reply = self.rejoin()  # JoinFailed: the agent exits with it
+        with self.work:
+            self._adopt(reply, reply.header.tick)
+        self.wire()
+        print(
+            f"swarm agent: UAV {old} rejoined run {self.run_id} as UAV {self.uav_id}, "
+            f"predecessor {self.pred_id}",
+            flush=True,
+        )
 
     def run(self) -> int:
         while not self.done.is_set():
@@ -297,6 +389,7 @@ class Agent:
             ):
                 log.error("the plant is gone (no liveliness for %.0f s); exiting", PLANT_GONE_S)
                 return 3
+            self._check_membership()
         if self.failure is not None:
             raise self.failure
         self._trace()
@@ -310,18 +403,6 @@ def warm_up(solver: str | None) -> None:
     ctrl = Controller(sc, solver)
     ctrl.step(np.array(sc.fleet.initial_poses[0]), trajectory_of(sc).at(0.0))
     network_trace(ctrl)  # the paper network's kernels too (Fig 9 trace)
-
-
-def _wire(bus: Bus, run_id: str, agent: Agent, role: str) -> None:
-    """Publishers, the measurement subscription and the liveliness token of one UAV."""
-    u = agent.uav_id
-    bus.declare(keys.state_key(run_id, u), keys.command_key(run_id, u))
-    bus.subscribe(keys.measurement_key(run_id, u), agent.on_measurement_sample)
-    bus.token(keys.alive_uav_key(run_id, u))
-    print(
-        f"swarm agent: UAV {u} ({role}) joined run {run_id}, predecessor {agent.pred_id}",
-        flush=True,
-    )
 
 
 def serve(args: argparse.Namespace) -> int:
@@ -349,15 +430,20 @@ def serve(args: argparse.Namespace) -> int:
             bus.subscribe_queue(keys.summary_key(run_id), inbox, "summary")
             want = args.id + i if args.id else 0
             name = base if n == 1 else f"{base}-{i}"
-            reply = join(bus, run_id, role, want, name, args.join_timeout)
-            agents.append(Agent(bus, run_id, reply, args.solver, inbox))
+            ask = functools.partial(join, bus, run_id, role, want, name, args.join_timeout)
+            agents.append(Agent(bus, run_id, ask(), args.solver, inbox, rejoin=ask))
             if i == 0:
                 # The fault injector once the scenario is known (its [faults] rules and seed,
                 # the sim time of partitions), random streams per process (its first UAV).
                 bus.faults = injector_from_args(args, agents[0].sc, "agent")
                 if bus.faults is not None:
                     bus.faults.bind(uav_id=agents[0].uav_id)
-            _wire(bus, run_id, agents[-1], role)
+            agents[-1].wire()
+            print(
+                f"swarm agent: UAV {agents[-1].uav_id} ({role}) joined run {run_id}, "
+                f"predecessor {agents[-1].pred_id}",
+                flush=True,
+            )
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: [a.done.set() for a in agents])
         bus.watch_liveliness(

@@ -229,13 +229,24 @@ class Plant:
         if changed:
             self._publish_topology(links, departed, joined)
 
-    def _publish_topology(self, links, departed, joined, reason="membership") -> None:
+    def _publish_topology(self, links, departed, joined) -> None:
+        self.bus.put(keys.topology_key(self.run_id), self._topology(links, departed, joined))
+
+    def _topology(self, links, departed=(), joined=(), reason="membership") -> bytes:
         m = msg.new(msg.Topology, self.run_id, self.tick, self._stamp_ns(), reason=reason)
         for u, p in links:
             m.links.add(uav_id=u, predecessor_id=p)
         m.departed.extend(departed)
         m.joined.extend(joined)
-        self.bus.put(keys.topology_key(self.run_id), msg.encode(m))
+        return msg.encode(m)
+
+    def on_topology_query(self, payload: bytes) -> bytes:
+        """Queryable handler (Zenoh thread): the chain now. An agent that hears nothing for a
+        while asks: a topology that removed its UAV may have been published while it was
+        hung or cut off."""
+        with self.lock:
+            links = self.chain.links()
+        return self._topology(links, reason="query")
 
     # ------------------------------------------------------------------ the run
     def _stamp_ns(self) -> int:
@@ -550,6 +561,7 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             keys.uav_topic_wildcard(run_id, keys.Topic.COMMAND), plant.inbox, "command"
         )
         bus.queryable(keys.join_key(run_id), plant.on_join)
+        bus.queryable(keys.topology_key(run_id), plant.on_topology_query)
         bus.watch_liveliness(keys.alive_wildcard(run_id), plant.on_liveliness)
         print(
             f"swarm plant: run {run_id}, scenario {sc.scenario.name}, "

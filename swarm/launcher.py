@@ -191,9 +191,10 @@ class Launcher:
 
     def spawn_agent(self, role: str, uav_id: int = 0, uavs: int = 1) -> Child:
         def on_line(child: Child, line: str) -> None:
-            m = re.match(r"swarm agent: UAV (\d+) ", line)
-            if m:
-                self.uav_of[int(m[1])] = child
+            # "UAV 2 (follower) joined run ...", "UAV 2 rejoined run ... as UAV 4, ..."
+            if line.startswith("swarm agent: UAV "):
+                for uav in re.findall(r"UAV (\d+)", line):
+                    self.uav_of[int(uav)] = child
 
         n = sum(c.name.startswith("agent") for c in self.children) + 1
         extra = ["--id", str(uav_id)] if uav_id else []

@@ -159,6 +159,16 @@ class Bus:
         for key in keys:
             self._publisher(key)
 
+    def undeclare(self, key: str) -> None:
+        """Undeclare the publisher on ``key``, if there is one."""
+        with self._lock:
+            pub = self._publishers.pop(key, None)
+            if pub is not None:
+                self._entities.remove(pub)
+        if pub is not None:
+            with contextlib.suppress(Exception):  # gone with a dead session: nothing to release
+                pub.undeclare()
+
     def put(self, key: str, payload: bytes) -> None:
         """Publish ``payload`` on ``key`` (through the fault injector if any)."""
         if self.faults is not None:

@@ -16,6 +16,7 @@ def _bare_agent() -> Agent:
     a = Agent.__new__(Agent)
     a.work, a.done, a.failure = threading.Lock(), threading.Event(), None
     a.inbox, a.plant_gone_since = queue.SimpleQueue(), None
+    a.measured_at = a.removed_at_tick = None  # never measured: no membership check
     return a
 
 
@@ -129,12 +130,33 @@ class _FakeBus:
     def __init__(self) -> None:
         self.puts: list[tuple[str, bytes]] = []
         self.states: list[_Sample] = []
+        self.declared: set[str] = set()  # publishers, subscriptions and tokens, by key
+        self.queries: list[str] = []
+        self.answers: dict[str, list[bytes]] = {}  # key -> the replies to a query on it
 
     def put(self, key: str, payload: bytes) -> None:
         self.puts.append((key, payload))
 
-    def unsubscribe(self, sub) -> None:
-        pass
+    def declare(self, *keys: str) -> None:
+        self.declared.update(f"pub {k}" for k in keys)
+
+    def undeclare(self, key: str) -> None:
+        self.declared.discard(f"pub {key}")
+
+    def subscribe(self, key: str, callback):
+        self.declared.add(f"sub {key}")
+        return f"sub {key}"
+
+    def token(self, key: str):
+        self.declared.add(f"token {key}")
+        return f"token {key}"
+
+    def unsubscribe(self, entity) -> None:
+        self.declared.discard(entity)
+
+    def query(self, key: str, payload: bytes, timeout_s: float) -> list[bytes]:
+        self.queries.append(key)
+        return list(self.answers.get(key, []))
 
     def deliver(self, sample, callback) -> None:
         from swarm.transport import Bus
@@ -153,17 +175,20 @@ class _FakeBus:
         return PolledSubscription(self, Sub())
 
 
-def _follower(pred_id: int = 1):
-    """A real Agent (UAV 2, the paper scenario) on a fake bus."""
+def _reply(uav_id: int = 2, pred_id: int = 1, tick: int = 0):
     from swarm import config as cfg
     from swarm import messages as msg
 
-    reply = msg.new(
-        msg.JoinReply, "run", 0, 0, accepted=True, uav_id=2, predecessor_id=pred_id,
+    return msg.new(
+        msg.JoinReply, "run", tick, 0, accepted=True, uav_id=uav_id, predecessor_id=pred_id,
         scenario_toml=cfg.dumps(cfg.load("paper")),
     )  # fmt: skip
+
+
+def _follower(pred_id: int = 1, rejoin=None):
+    """A real Agent (UAV 2, the paper scenario) on a fake bus."""
     bus = _FakeBus()
-    return Agent(bus, "run", reply, None, queue.SimpleQueue()), bus
+    return Agent(bus, "run", _reply(2, pred_id), None, queue.SimpleQueue(), rejoin), bus
 
 
 def _measurement(k: int, pred_id: int = 1) -> bytes:
@@ -228,3 +253,58 @@ def test_a_measurement_older_than_the_last_topology_does_not_relink():
     a.handle(("measurement", "k", _measurement(41, pred_id=1)))
     a.handle(("measurement", "k", _measurement(42, pred_id=4)))  # newer: the chain changed
     assert a.pred_id == 4
+
+
+def test_an_agent_removed_by_the_plant_joins_again_and_flies_the_new_uav():
+    """Hung or cut off longer than the plant's departure grace, an agent is removed from the
+    chain; it used to idle until the end of the run. A topology without its UAV (newer than
+    its join) makes it join again and fly the UAV the plant then assigns."""
+    from swarm import keys
+
+    joins = []
+    a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=5, pred_id=4, tick=61))
+    a.wire()
+    a.wait_s = 0.0
+    for k in range(3):
+        a.handle(("measurement", "k", _measurement(k)))
+    a.handle(("topology", "k", _topology(0, {1: 0})))  # from before the join: not a removal
+    a._check_membership()
+    assert joins == [] and a.uav_id == 2
+    a.handle(("topology", "k", _topology(60, {1: 0, 3: 1, 4: 3})))  # 2 departed at tick 60
+    a._check_membership()
+    assert joins == [1]
+    assert (a.uav_id, a.pred_id, a.pilot.last_tick) == (5, 4, -1)  # a new UAV, from scratch
+    assert bus.declared == {
+        f"pub {keys.state_key('run', 5)}", f"pub {keys.command_key('run', 5)}",
+        f"sub {keys.measurement_key('run', 5)}", f"token {keys.alive_uav_key('run', 5)}",
+    }  # fmt: skip
+    a._check_membership()
+    assert joins == [1]  # once
+
+
+def test_a_silent_agent_asks_the_plant_for_its_chain():
+    """The topology that removed a UAV is lost to an agent that was hung when it was
+    published: without measurements for SILENT_S it asks the plant's chain, and joins again
+    only if its UAV is not in it."""
+    import time
+
+    from swarm import keys
+
+    joins = []
+    a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=5, pred_id=4, tick=90))
+    a.wait_s = 0.0
+    a._check_membership()
+    assert bus.queries == []  # not flying yet (the plant may wait for more agents)
+    a.handle(("measurement", "k", _measurement(0)))
+    a._check_membership()
+    assert bus.queries == []  # heard just now
+    bus.answers[keys.topology_key("run")] = [_topology(30, {1: 0, 2: 1})]  # still flying
+    a.measured_at = time.monotonic() - 5.0
+    a._check_membership()
+    a._check_membership()
+    assert bus.queries == [keys.topology_key("run")]  # once per SILENT_S
+    assert joins == [] and a.uav_id == 2
+    bus.answers[keys.topology_key("run")] = [_topology(80, {1: 0, 3: 1})]  # removed
+    a.asked_at -= 5.0
+    a._check_membership()
+    assert joins == [1] and a.uav_id == 5

@@ -88,3 +88,24 @@ def test_follower_killed_restarted_and_router_restarted_in_real_time(tmp_path):
     for u in s["uavs"]:
         assert u["final_error_m"] < 0.5, u  # all converged again, the rejoined UAV included
     assert s["min_separation_m"] > 10.0
+
+
+def test_a_follower_hung_past_the_departure_grace_rejoins_as_a_new_uav(tmp_path):
+    """UAV 2 SIGSTOPped for 6 s of wall time (t = 40-100 s at 10x): the plant removes it
+    (its 1 s lease, then the 3 s departure grace). Continued, its agent used to idle until
+    the end of the run; now it finds its UAV gone from the plant's chain, joins again and
+    flies the new UAV 4 at the tail, which converges. The launcher knows the process under
+    its new UAV id too (a later chaos action on UAV 4 reaches it)."""
+    out = tmp_path / "s.json"
+    proc = start(
+        "up", "paper", "--no-record", "--realtime", "--speed", "10", "--json", str(out),
+        "--chaos", "stop:2@40-100", "--chaos", "stop:4@185-186", "--timeout", "120",
+    )  # fmt: skip
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 0, err[-3000:]
+    assert "SIGSTOP UAV 4 at t = 185 s" in err, err[-3000:]
+    s = json.loads(out.read_text())
+    assert s["departures"] == [2]
+    assert sorted(s["joins"]) == [1, 2, 3, 4]
+    final = {u["id"]: u["final_error_m"] for u in s["uavs"]}
+    assert final[4] < 0.5 and final[3] < 0.5, final  # UAV 3 re-linked to the leader

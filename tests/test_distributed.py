@@ -130,6 +130,14 @@ def test_join_and_sigkill_mid_run_relinks(router):
     with Bus(connect=[router]) as bus:
         bus.subscribe(keys.topology_key(run_id), lambda k, p: topologies.append(p))
         time.sleep(4.0)  # ~sim 40-60 s: everyone flying
+        # The plant answers for its chain (an agent that heard nothing for a while asks).
+        from swarm import messages as msg
+
+        (raw,) = bus.query(keys.topology_key(run_id), b"", timeout_s=2.0)
+        asked = msg.decode(msg.Topology, raw, run_id=run_id)
+        order = [ln.uav_id for ln in asked.links]
+        assert asked.reason == "query" and sorted(order) == [1, 2, 3, 4] and order[0] == 1
+        assert [ln.predecessor_id for ln in asked.links] == [0, *order[:-1]]
         victim = agents[2]  # UAV 3 (in the middle) unless joins raced; found from the log below
         victim.send_signal(signal.SIGKILL)
         time.sleep(1.0)
@@ -137,8 +145,6 @@ def test_join_and_sigkill_mid_run_relinks(router):
         summary = _summary(plant, 60)
     codes = _wait_all([a for a in agents if a is not victim] + [late])
     assert codes == [0, 0, 0, 0], codes
-    from swarm import messages as msg
-
     topos = [msg.decode(msg.Topology, p) for p in topologies]
     departed = [d for t in topos for d in t.departed]
     joined = [j for t in topos for j in t.joined]
