@@ -50,7 +50,7 @@ log = logging.getLogger("swarm.agent")
 
 STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
                 2: pb.SOLVER_STATUS_PRIMAL_INFEASIBLE, 3: pb.SOLVER_STATUS_NUMERICAL_ERROR,
-                4: pb.SOLVER_STATUS_INVALID_INPUT}  # fmt: skip
+                4: pb.SOLVER_STATUS_INVALID_INPUT, 5: pb.SOLVER_STATUS_NOT_RUN}  # fmt: skip
 PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
 STATE_POLL_S = 2e-4  # waiting for a late predecessor state: look again this often
 # No measurement for this long while flying: ask the plant for its chain (were we removed?).

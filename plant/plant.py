@@ -49,6 +49,7 @@ class UavLog:
     u: list[tuple[float, float]] = field(default_factory=list)
     iterations: list[int] = field(default_factory=list)
     solve_time_s: list[float] = field(default_factory=list)
+    mpc_ran: list[bool] = field(default_factory=list)  # False: the approach law flew the tick
 
 
 class Plant:
@@ -87,7 +88,7 @@ class Plant:
         self.logs: dict[int, UavLog] = {}
         # (uav, tick) -> what the summary needs of the Telemetry its command carried (a
         # duplicate once; the values, not the message, which would keep the whole command)
-        self._telemetry: dict[tuple[int, int], tuple[float, float, float, float, int, int]] = {}
+        self._telemetry: dict[tuple[int, int], tuple] = {}  # (xe, ye, u1, u2, its, ns, status)
         self.command_misses = 0
         self.commands_rejected = 0
         self.departures: list[int] = []
@@ -393,7 +394,8 @@ class Plant:
             if c.HasField("telemetry") and u in self.world.uav_ids:  # a late command's too
                 t = c.telemetry
                 self._telemetry[(u, tk)] = (t.error.xe_m, t.error.ye_m, t.u[0], t.u[1],
-                                            t.solver_iterations, t.solve_time_ns)  # fmt: skip
+                                            t.solver_iterations, t.solve_time_ns,
+                                            t.solver_status)  # fmt: skip
             if u not in self.world.uav_ids or tk != k:
                 return  # late (already held) or not flying: not an error
             # Commands outside the physical envelope are rejected, never integrated; NaN/inf
@@ -415,13 +417,14 @@ class Plant:
         """The telemetry of the commands received (a lost command's is lost with it), in tick
         order, into the per-UAV logs of the summary."""
         kept, self._telemetry = self._telemetry, {}
-        for (uav, tick), (xe, ye, u1, u2, iterations, solve_ns) in sorted(kept.items()):
+        for (uav, tick), (xe, ye, u1, u2, iterations, solve_ns, status) in sorted(kept.items()):
             lg = self.logs.setdefault(uav, UavLog())
             lg.ticks.append(tick)
             lg.err_xy.append((xe, ye))
             lg.u.append((u1, u2))
             lg.iterations.append(iterations)
             lg.solve_time_s.append(solve_ns * 1e-9)
+            lg.mpc_ran.append(status != pb.SOLVER_STATUS_NOT_RUN)
 
     def _publish_truth(self, k: int, ids: list[int], missed: list[int]) -> None:
         m = msg.new(msg.PlantState, self.run_id, k, self._stamp_ns(), sim_time_s=k * self.dt)
@@ -462,6 +465,7 @@ class Plant:
                     np.asarray(lg.iterations)[order],
                     np.asarray(lg.solve_time_s)[order],
                     sc.scenario.duration_s,
+                    np.asarray(lg.mpc_ran, dtype=bool)[order],
                 )
             )
         ids, pose = self.trajectory()

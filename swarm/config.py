@@ -103,6 +103,20 @@ class ObserverSection:
 
 
 @dataclass(frozen=True)
+class ApproachSection:
+    """Far from its reference a UAV flies Kanayama's tracking law, not the MPC (whose model
+    is linearised at zero error): swarm.approach."""
+
+    enabled: bool = _f(True)
+    enter_m: float = _f(50.0, 0.0, 1e7, doc="the law flies beyond this position error")
+    exit_m: float = _f(25.0, 0.0, 1e7, doc="the MPC again below this position error ...")
+    exit_heading_rad: float = _f(0.7, 0.0, math.pi, doc="... and this heading error")
+    k_x: float = _f(0.4, 0.0, 1e3, doc="[1/s]")
+    k_y: float = _f(1.46e-3, 0.0, 1e3, doc="[1/m^2]")
+    k_theta: float = _f(0.0612, 0.0, 1e3, doc="[1/m]")
+
+
+@dataclass(frozen=True)
 class VehicleSection:
     v_min_mps: float = _f(0.0, 0.0, 1e4)
     v_max_mps: float = _f(50.0, 0.0, 1e4)
@@ -137,6 +151,7 @@ class Scenario:
     mpc: MpcSection = field(default_factory=MpcSection)
     solver: SolverSection = field(default_factory=SolverSection)
     observer: ObserverSection = field(default_factory=ObserverSection)
+    approach: ApproachSection = field(default_factory=ApproachSection)
     vehicle: VehicleSection = field(default_factory=VehicleSection)
     plant: PlantSection = field(default_factory=PlantSection)
     disturbance: DisturbanceSection = field(default_factory=DisturbanceSection)
@@ -237,6 +252,11 @@ def _cross_checks(sc: Scenario) -> None:
     if sc.vehicle.v_min_mps > sc.vehicle.v_max_mps:
         raise ConfigError(
             f"vehicle.v_min_mps: got {sc.vehicle.v_min_mps}; allowed: <= vehicle.v_max_mps"
+        )
+    if sc.approach.exit_m > sc.approach.enter_m:
+        raise ConfigError(
+            f"approach.exit_m: got {sc.approach.exit_m}; allowed: <= approach.enter_m "
+            f"({sc.approach.enter_m})"
         )
     if len(sc.observer.gain) != 2:
         raise ConfigError(f"observer.gain: got {len(sc.observer.gain)} rows; expected 2 rows of 3")

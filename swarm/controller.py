@@ -8,6 +8,10 @@ The paper's Table 1 per sample k, with SPEC's corrections:
   5. (v, omega) = (v_r cos(theta_e) - u_c1, omega_r - u_c2), saturated to the vehicle's
      envelope; the observer is advanced with the input actually applied (eq 28).
 
+Far from the reference (beyond ``approach.enter_m``), where the model linearised at zero error
+no longer holds, the controller flies a nonlinear tracking law instead of steps 3-5 until the
+error is small again (:mod:`swarm.approach`); the MPC then resumes from the input flown.
+
 The observer's advance over sample k is made at the start of step k + 1, when the plant may
 have said that it applied another command over that sample (ours was lost or late, and it
 held an older one): the observer and u(k-1) then use the input really applied. Feeding them
@@ -30,17 +34,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm import step_kernels as sk
+from swarm.approach import approach_command, is_far
 from swarm.command_hold import NO_POLICY, Policy
 from swarm.config import Scenario
 from swarm.errors import discrete_error_model, input_at
 from swarm.mpc import MpcProblem, MpcWeights, first_move_gain, shift_row_multipliers
 from swarm.observer import DisturbanceObserver, compensation
-from swarm.qp import QPResult, QPStatus
+from swarm.qp import QPResult, QPStatus, make_result
 from swarm.solvers import WorkspaceSolver
 from swarm.step_kernels import post_step_nb, pre_step_nb
 
 _NO_PREVIEW = np.zeros((0, 2))
 _NO_REFS = np.zeros((0, 5))
+_EMPTY = np.zeros(0)
+_NOT_RUN = make_result(_EMPTY, QPStatus.NOT_RUN, 0, 0.0, 0.0, _EMPTY, _EMPTY, _EMPTY, 0.0)
 
 
 def mpc_weights(sc: Scenario) -> MpcWeights:
@@ -125,6 +132,7 @@ class Controller:
             self.observer.i_minus_lbd if self.observer is not None else np.zeros((2, 2))
         )
         self._no_ws = (np.zeros(1), np.zeros(1, dtype=np.int64))  # not read: par[P_WS] = 0
+        self.approaching = False  # the approach law flew the last step (swarm.approach)
 
     @property
     def u_prev(self) -> np.ndarray:
@@ -254,6 +262,9 @@ class Controller:
         fw, iw = self.solver.workspace if fast else self._no_ws  # type: ignore[attr-defined]
         pre_step_nb(fw, iw, cs, self._par, self._gain, self._i_minus_lbd, pose, ref, prob.P,
                     prob.q, prob.h, out)  # fmt: skip
+        self.approaching = is_far(out[sk.O_E : sk.O_E + 3], self.approaching, self.sc.approach)
+        if self.approaching:
+            return self._approach_step(ref, t0)
         y0 = None
         if not self._setup_done:
             self.solver.setup(prob.P, prob.q, prob.G, prob.h, prob.lb, prob.ub)
@@ -290,6 +301,25 @@ class Controller:
         return ControlStep(
             float(o[sk.O_V]), float(o[sk.O_W]), e, ref, u, u_c, d_hat, qp,
             (time.perf_counter_ns() - t0) * 1e-9, plan, policy,
+        )  # fmt: skip
+
+    def _approach_step(self, ref: np.ndarray, t0_ns: int) -> ControlStep:
+        """Steps 3-5 replaced by the approach law (:mod:`swarm.approach`): no QP is solved.
+        The MPC resumes from the input flown (u(k-1), for its increments), with the observer
+        started afresh (d_hat = 0): samples this far from the linearisation say nothing about
+        the disturbance; fed to the observer they drove its estimate from clip to clip."""
+        cs = self._cs
+        e = self._out[sk.O_E : sk.O_E + 3].copy()
+        v_r, w_r = float(ref[3]), float(ref[4])
+        v, w = approach_command(e, v_r, w_r, self.sc.approach, self.sc.vehicle)
+        u_c = input_at(v_r, w_r, e, v, w)  # the error-model input flown (SPEC §3)
+        cs[sk.C_U : sk.C_U + 2] = u_c
+        cs[sk.C_PSET] = 0.0  # no sample awaits the observer's advance
+        cs[sk.C_ZSET] = 0.0  # the next estimate starts from d_hat = 0
+        self._last_plan = np.zeros((0, 2))
+        return ControlStep(
+            v, w, e, ref, u_c, u_c.copy(), np.zeros(2), _NOT_RUN,
+            (time.perf_counter_ns() - t0_ns) * 1e-9, self._last_plan,
         )  # fmt: skip
 
     def _cached_gain(self, v_r: float, w_r: float) -> np.ndarray:

@@ -55,13 +55,19 @@ def uav_metrics(
     iterations: np.ndarray,
     solve_time_s: np.ndarray,
     duration_s: float,
+    mpc_ran: np.ndarray | None = None,
 ) -> UavMetrics:
     """Metrics of one UAV from its ticks.
 
     t_s : (K,) tick times [s]; err_xy_m : (K, 2) [x_e, y_e] [m]; u : (K, 2) MPC input;
     u_min, u_max : (2,); iterations : (K,); solve_time_s : (K,). The second half is
-    t >= duration_s / 2 (the paper's 100-200 s).
+    t >= duration_s / 2 (the paper's 100-200 s). mpc_ran : (K,) bool, False where the
+    approach law flew instead of the MPC (swarm.approach): the input violation and the
+    solver's figures are the MPC's, over the other ticks (default: all).
     """
+    if mpc_ran is not None:
+        ran = np.asarray(mpc_ran, dtype=bool)
+        u, iterations, solve_time_s = u[ran], iterations[ran], solve_time_s[ran]
     dist = np.hypot(err_xy_m[:, 0], err_xy_m[:, 1])
     half = t_s >= 0.5 * duration_s
     viol = np.maximum(np.maximum(u - u_max, u_min - u), 0.0) if len(u) else np.zeros((0, 2))

@@ -30,6 +30,7 @@ from swarm.config import Scenario
 from swarm.controller import Controller, ControlStep
 from swarm.faults import SAFE_DECEL_MPS2, safe_mode_settings
 from swarm.formation import BridgingBuffer
+from swarm.qp import QPStatus
 from swarm.trajectories import trajectory_of
 
 log = logging.getLogger("swarm.pilot")
@@ -41,6 +42,7 @@ class Mode(IntEnum):
     NORMAL = 1  # fresh predecessor data, MPC tracking
     DEAD_RECKONING = 2  # the predecessor's state of k - D extrapolated
     SAFE = 3  # predecessor silent too long (or never heard): safe command
+    APPROACH = 4  # far from the reference: the approach law, not the MPC (swarm.approach)
 
 
 @dataclass(frozen=True)
@@ -178,5 +180,8 @@ class Pilot:
         ahead = self.upcoming(k)
         st = self.ctrl.step(pose, ref, applied, gap, self.preview(k, ahead), gap_refs, ahead)
         self.last_v_mps = st.v_mps
-        mode = Mode.NORMAL if stale == 0 else Mode.DEAD_RECKONING
+        if st.qp.status is QPStatus.NOT_RUN:
+            mode = Mode.APPROACH
+        else:
+            mode = Mode.NORMAL if stale == 0 else Mode.DEAD_RECKONING
         return PilotOutput(st.v_mps, st.omega_radps, mode, stale, st)

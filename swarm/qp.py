@@ -51,6 +51,7 @@ class QPStatus(enum.Enum):
     PRIMAL_INFEASIBLE = 2
     NUMERICAL_ERROR = 3
     INVALID_INPUT = 4
+    NOT_RUN = 5  # no QP was solved: the controller's approach law flew the sample
 
 
 # Integer codes used inside numba kernels (= QPStatus.value) and their enum.
@@ -61,6 +62,7 @@ STATUS_BY_CODE = (
     QPStatus.PRIMAL_INFEASIBLE,
     QPStatus.NUMERICAL_ERROR,
     QPStatus.INVALID_INPUT,
+    QPStatus.NOT_RUN,
 )
 
 

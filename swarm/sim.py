@@ -19,6 +19,7 @@ from swarm import config as cfg
 from swarm.controller import Controller, ControlStep
 from swarm.formation import PredecessorBuffer
 from swarm.metrics import RunSummary, min_separation, uav_metrics
+from swarm.qp import QPStatus
 from swarm.trajectories import trajectory_of
 from swarm.world import World, spawn_pose
 
@@ -99,6 +100,7 @@ def summarize(res: SimResult) -> RunSummary:
             res.iterations[:, i],
             res.solve_time_s[:, i],
             sc.scenario.duration_s,
+            res.status[:, i] != QPStatus.NOT_RUN.value,
         )
         for i, uid in enumerate(res.uav_ids)
     ]

@@ -37,6 +37,7 @@ from swarm import keys
 from swarm import messages as msg
 from swarm.faults import parse_rule
 from swarm.metrics import RunSummary, UavMetrics, min_separation, uav_metrics
+from swarm.qp import QPStatus
 from swarm.recording import METADATA_NAME, McapRecorder
 from swarm.recording_read import read_messages, read_metadata
 
@@ -50,14 +51,16 @@ __all__ = [
     "write_outputs",
 ]
 
-# swarm.qp status values (0 solved .. 4 invalid input) -> wire enum, as the agent maps them.
+# swarm.qp status values (0 solved .. 5 not run) -> wire enum, as the agent maps them.
 _STATUS = {
     0: msg.SolverStatus.Value("SOLVER_STATUS_SOLVED"),
     1: msg.SolverStatus.Value("SOLVER_STATUS_MAX_ITER"),
     2: msg.SolverStatus.Value("SOLVER_STATUS_PRIMAL_INFEASIBLE"),
     3: msg.SolverStatus.Value("SOLVER_STATUS_NUMERICAL_ERROR"),
     4: msg.SolverStatus.Value("SOLVER_STATUS_INVALID_INPUT"),
+    5: msg.SolverStatus.Value("SOLVER_STATUS_NOT_RUN"),
 }
+_NOT_RUN = msg.SolverStatus.Value("SOLVER_STATUS_NOT_RUN")
 _NUMERICAL_ERROR = msg.SolverStatus.Value("SOLVER_STATUS_NUMERICAL_ERROR")
 
 
@@ -86,7 +89,7 @@ def sim_messages(res, run_id: str) -> Iterator[tuple[str, msg.Message]]:
         topo.links.add(uav_id=u, predecessor_id=ids[i - 1] if i else 0)
     topo.joined.extend(ids)
     yield _topic(run_id, keys.topology_key(run_id)), topo
-    normal = msg.Mode.Value("MODE_NORMAL")
+    normal, approach = msg.Mode.Value("MODE_NORMAL"), msg.Mode.Value("MODE_APPROACH")
     for k in range(n_ticks):
         s = stamp(k)
         for i, u in enumerate(ids):
@@ -99,9 +102,10 @@ def sim_messages(res, run_id: str) -> Iterator[tuple[str, msg.Message]]:
             x, y, th = (float(v) for v in res.pose[k, i])
             v, w = (float(c) for c in res.cmd[k, i])
             pred = ids[i - 1] if i else 0
+            mode = approach if int(res.status[k, i]) == QPStatus.NOT_RUN.value else normal
             st = msg.new(
                 msg.AgentState, run_id, k, s, u, x_m=x, y_m=y, theta_rad=th, v_mps=v,
-                omega_radps=w, predecessor_id=pred, mode=normal,
+                omega_radps=w, predecessor_id=pred, mode=mode,
             )  # fmt: skip
             yield _topic(run_id, keys.state_key(run_id, u)), st
             cmd = msg.new(msg.Command, run_id, k, s, u, v_mps=v, omega_radps=w)
@@ -112,7 +116,7 @@ def sim_messages(res, run_id: str) -> Iterator[tuple[str, msg.Message]]:
                 solver_iterations=int(res.iterations[k, i]),
                 solver_residual=float(res.residual[k, i]),
                 solve_time_ns=int(res.solve_time_s[k, i] * 1e9),
-                step_time_ns=int(res.step_time_s[k, i] * 1e9), mode=normal,
+                step_time_ns=int(res.step_time_s[k, i] * 1e9), mode=mode,
             )  # fmt: skip
             r = res.ref[k, i]
             t.reference.x_m, t.reference.y_m, t.reference.theta_rad = r[0], r[1], r[2]
@@ -497,6 +501,7 @@ def recompute_summary(rec: Recording, sc: cfg.Scenario | None = None) -> RunSumm
                 rec.iterations[mask, j].astype(np.int64),
                 rec.solve_time_s[mask, j],
                 sc.scenario.duration_s,
+                rec.status[mask, j] != _NOT_RUN,
             )
         )
     have = ~np.isnan(rec.pose[:, :, 0]).all(axis=1)

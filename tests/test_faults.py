@@ -390,7 +390,10 @@ def test_partition_of_the_leaders_state_enters_and_leaves_safe_mode(router):
     dead = sorted(k for k, m in modes.items() if m == msg.Mode.Value("MODE_DEAD_RECKONING"))
     assert safe and dead
     assert 120 + 3 < safe[0] <= 120 + 3 + 5 and safe[-1] < 140 + 3 + 2, safe
-    assert all(modes[k] == msg.Mode.Value("MODE_NORMAL") for k in range(150, 400)), "recovered"
+    # Recovered: back from ~50 m off, by the approach law (swarm.approach) then the MPC.
+    back = {msg.Mode.Value("MODE_NORMAL"), msg.Mode.Value("MODE_APPROACH")}
+    assert all(modes[k] in back for k in range(150, 400)), "recovered"
+    assert all(modes[k] == msg.Mode.Value("MODE_NORMAL") for k in range(200, 400)), "tracking"
     assert summary["min_separation_m"] > 10.0
     print("safe ticks", safe[0], safe[-1], "min separation", summary["min_separation_m"])
 

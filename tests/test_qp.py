@@ -165,6 +165,7 @@ def test_result_is_frozen_and_fast_constructor_equivalent():
         "PRIMAL_INFEASIBLE",
         "NUMERICAL_ERROR",
         "INVALID_INPUT",
+        "NOT_RUN",  # the controller's approach law flew the sample (no solver returns it)
     }
 
 

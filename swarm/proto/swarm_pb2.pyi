@@ -29,6 +29,7 @@ class Mode(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     MODE_NORMAL: _ClassVar[Mode]
     MODE_DEAD_RECKONING: _ClassVar[Mode]
     MODE_SAFE: _ClassVar[Mode]
+    MODE_APPROACH: _ClassVar[Mode]
 
 class SolverStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -38,6 +39,7 @@ class SolverStatus(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     SOLVER_STATUS_PRIMAL_INFEASIBLE: _ClassVar[SolverStatus]
     SOLVER_STATUS_NUMERICAL_ERROR: _ClassVar[SolverStatus]
     SOLVER_STATUS_INVALID_INPUT: _ClassVar[SolverStatus]
+    SOLVER_STATUS_NOT_RUN: _ClassVar[SolverStatus]
 
 class Role(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     __slots__ = ()
@@ -61,12 +63,14 @@ MODE_UNSPECIFIED: Mode
 MODE_NORMAL: Mode
 MODE_DEAD_RECKONING: Mode
 MODE_SAFE: Mode
+MODE_APPROACH: Mode
 SOLVER_STATUS_UNSPECIFIED: SolverStatus
 SOLVER_STATUS_SOLVED: SolverStatus
 SOLVER_STATUS_MAX_ITER: SolverStatus
 SOLVER_STATUS_PRIMAL_INFEASIBLE: SolverStatus
 SOLVER_STATUS_NUMERICAL_ERROR: SolverStatus
 SOLVER_STATUS_INVALID_INPUT: SolverStatus
+SOLVER_STATUS_NOT_RUN: SolverStatus
 ROLE_UNSPECIFIED: Role
 ROLE_LEADER: Role
 ROLE_FOLLOWER: Role
