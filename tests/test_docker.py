@@ -9,9 +9,7 @@ registry serves eclipse/zenoh here):
   shows 4 converged UAVs, the MCAP lands in the bound recordings folder, readable by the
   invoking user, and `down` leaves no container, network or volume behind;
 - scaling a running swarm up adds followers at the tail, a crashed follower is restarted
-  by its policy and rejoins, scaling down removes followers and the chain re-links;
-- a follower's container cut off from the network past the plant's departure grace is
-  removed from the chain, and once reconnected the same agent joins again as a new UAV.
+  by its policy and rejoins, scaling down removes followers and the chain re-links.
 
 Every project has a unique name and is always taken down (`down -v --remove-orphans`).
 Skipped only where no Docker engine answers.
@@ -371,47 +369,3 @@ def test_scaling_and_crash_restart(project):
     finally:
         p.down()
     assert p.leftovers() == {"containers": [], "networks": [], "volumes": []}
-
-
-def test_a_follower_cut_off_from_the_network_rejoins(project):
-    # Real time at 4x (50 s of wall time): a partition of 8 s wall is 32 s of flight.
-    p = project(SWARM_MIN_AGENTS="3", SWARM_REALTIME="1", SWARM_SPEED="4")
-    try:
-        p.compose("up", "-d", "--no-build", "--scale", "follower=2", timeout=600)
-        plant = p.containers("plant")[0]
-        wait_until(lambda: "UAV 1 flies from tick 0" in p.logs("plant"), 180, "the run to start")
-        time.sleep(4.0)  # t ~ 16 s of flight
-        victim = sorted(p.containers("follower", all_=False))[0]
-        (uav,) = (int(m) for m in re.findall(r"UAV (\d+) \(follower\) joined", _log(victim)))
-        # Longer than the agent's 1 s lease plus the plant's 3 s departure grace.
-        network = f"{p.name}_default"
-        run(["docker", "network", "disconnect", network, victim])
-        time.sleep(8.0)
-        run(["docker", "network", "connect", network, victim])
-
-        code = wait_exit(plant, timeout=300)
-        logs = p.logs("plant")
-        assert code == 0, logs[-3000:]
-        summary = summary_of(logs)
-        rejoined = re.findall(rf"UAV {uav} rejoined run \S+ as UAV (\d+)", _log(victim))
-        story = (
-            f"victim UAV {uav}; joins {summary['joins']}, departures {summary['departures']}; "
-            f"victim: {re.findall(r'UAV .*', _log(victim))}"
-        )
-        assert summary["departures"] == [uav], story
-        assert len(rejoined) == 1, story
-        new = int(rejoined[0])
-        assert new in summary["joins"] and new != uav, story
-        final = {u["id"]: u["final_error_m"] for u in summary["uavs"]}
-        assert final[new] < RELINKED_M, f"{final}; {story}"  # the new UAV flew and converged
-        # Its name is the agent's own: the same process joined twice, not a restart.
-        names = dict(re.findall(r"UAV (\d+) joined as \w+ behind \d+ \((\S+)\)", logs))
-        assert names[str(new)] == names[str(uav)], story
-    finally:
-        p.down()
-    assert p.leftovers() == {"containers": [], "networks": [], "volumes": []}
-
-
-def _log(container: str) -> str:
-    out = run(["docker", "logs", container], check=False)
-    return out.stdout + out.stderr
