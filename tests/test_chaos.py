@@ -70,18 +70,24 @@ def test_process_chaos_needs_one_uav_per_process():
     assert "--uavs-per-agent 1" in err and "Traceback" not in err
 
 
-def test_follower_killed_restarted_and_router_restarted_in_real_time(tmp_path):
-    """UAV 3 SIGKILLed at t = 40 s and restarted 3 s later (it asks for its old id and rejoins
-    at the tail); the router killed and restarted at t = 100 s. Real time at 10x."""
+def _up_with_chaos(tmp_path, *actions: str) -> tuple[str, dict]:
+    """`swarm up paper` in real time at 10x with the chaos ``actions``: (stderr, summary)."""
     out = tmp_path / "s.json"
+    chaos = [x for a in actions for x in ("--chaos", a)]
     proc = start(
         "up", "paper", "--no-record", "--realtime", "--speed", "10", "--json", str(out),
-        "--chaos", "kill:3@40+restart:3", "--chaos", "router@100", "--timeout", "120",
+        *chaos, "--timeout", "120",
     )  # fmt: skip
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 0, err[-3000:]
+    return err, json.loads(out.read_text())
+
+
+def test_follower_killed_restarted_and_router_restarted_in_real_time(tmp_path):
+    """UAV 3 SIGKILLed at t = 40 s and restarted 3 s later (it asks for its old id and rejoins
+    at the tail); the router killed and restarted at t = 100 s. Real time at 10x."""
+    err, s = _up_with_chaos(tmp_path, "kill:3@40+restart:3", "router@100")
     assert "SIGKILL UAV 3" in err and "restarting the router" in err
-    s = json.loads(out.read_text())
     assert s["departures"] == [3]
     assert sorted(s["joins"]) == [1, 2, 3, 3]  # UAV 3 twice: it rejoined with its old id
     assert s["ticks"] == 400
@@ -96,15 +102,8 @@ def test_a_follower_hung_past_the_departure_grace_rejoins_as_a_new_uav(tmp_path)
     the end of the run; now it finds its UAV gone from the plant's chain, joins again and
     flies the new UAV 4 at the tail, which converges. The launcher knows the process under
     its new UAV id too (a later chaos action on UAV 4 reaches it)."""
-    out = tmp_path / "s.json"
-    proc = start(
-        "up", "paper", "--no-record", "--realtime", "--speed", "10", "--json", str(out),
-        "--chaos", "stop:2@40-100", "--chaos", "stop:4@185-186", "--timeout", "120",
-    )  # fmt: skip
-    _, err = proc.communicate(timeout=180)
-    assert proc.returncode == 0, err[-3000:]
+    err, s = _up_with_chaos(tmp_path, "stop:2@40-100", "stop:4@185-186")
     assert "SIGSTOP UAV 4 at t = 185 s" in err, err[-3000:]
-    s = json.loads(out.read_text())
     assert s["departures"] == [2]
     assert sorted(s["joins"]) == [1, 2, 3, 4]
     final = {u["id"]: u["final_error_m"] for u in s["uavs"]}
