@@ -107,7 +107,8 @@ services:
       recorder:
         condition: service_healthy
     # The plant owns the run: a finished run (exit 0) stays finished; a crash restarts
-    # it, waiting for agents again (agents that exit on losing it are restarted too).
+    # it, waiting for agents again (the running agents join it; one that exited on losing
+    # it for 15 s is restarted too).
     restart: on-failure
 
   leader:

@@ -94,10 +94,12 @@ class Agent:
         solver: str | None,
         inbox: queue.SimpleQueue,
         rejoin: Callable[[], Any] | None = None,
+        name: str = "",
     ) -> None:
         """``reply``: the plant's JoinReply; ``rejoin()``: the same join asked again (a new
-        JoinReply, or JoinFailed), for when the plant removed this agent's UAV."""
-        self.bus, self.run_id, self.solver = bus, run_id, solver
+        JoinReply, or JoinFailed), for when the plant removed this agent's UAV; ``name``: the
+        agent's name in its join request (the plant's chain names the agent of each UAV)."""
+        self.bus, self.run_id, self.solver, self.name = bus, run_id, solver, name
         self.pilot_lock = threading.Lock()  # the handler's vs a fault timer's delivered state
         self.inbox = inbox
         self.rejoin = rejoin
@@ -112,12 +114,16 @@ class Agent:
         # The tick of the newest chain information applied (a measurement's predecessor or a
         # topology): older information must not re-link (see handle).
         self.chain_tick = -1
-        self._adopt(reply, 0)
+        self._adopt(reply)
 
-    def _adopt(self, reply, from_tick: int) -> None:
+    def _adopt(self, reply, rejoined: bool = False) -> None:
         """Fly the UAV ``reply`` assigned: at the start, and again after a rejoin."""
         self.uav_id = reply.uav_id
         self.joined_tick = reply.header.tick
+        from_tick = reply.header.tick if rejoined else 0
+        if rejoined:  # chain information from before the join is older (and a restarted
+            # plant's ticks start again at 0)
+            self.chain_tick = reply.header.tick - 1
         self.sc = cfg.loads(reply.scenario_toml)
         self.pilot = Pilot(self.sc, self.solver)
         self.dt = self.sc.scenario.dt_s
@@ -344,7 +350,9 @@ class Agent:
         published while we were hung or cut off is lost to us, so after SILENT_S without a
         measurement (while the plant lives) we ask the plant for its chain. Before, an agent
         removed that way idled until the end of the run (measured: ``swarm up --chaos
-        stop:2@40-100 --realtime --speed 10``)."""
+        stop:2@40-100 --realtime --speed 10``). The answer is the plant's chain now, so a
+        chain without our UAV means removed whatever its tick: also from a *restarted* plant,
+        whose ticks start again at 0 (a pushed topology that old would be a late one)."""
         now = time.monotonic()
         if (
             self.removed_at_tick is None
@@ -354,23 +362,33 @@ class Agent:
         ):
             self.asked_at = now
             for raw in self.bus.query(keys.topology_key(self.run_id), b"", timeout_s=1.0):
-                with self.work:
-                    self.handle(("topology", "", raw))
+                t = msg.try_decode(msg.Topology, raw, self.drops, run_id=self.run_id, log=log)
+                if t is None:
+                    continue
+                # Ours: our UAV flown by us (a restarted plant may have given its id to
+                # another agent that joined it first).
+                mine = [ln for ln in t.links if ln.uav_id == self.uav_id]
+                if not mine or mine[0].agent_name not in ("", self.name):
+                    self.removed_at_tick = t.header.tick
+                else:
+                    with self.work:
+                        self.handle(("topology", "", raw))
         if self.removed_at_tick is not None and self.rejoin is not None and not self.done.is_set():
             self._rejoin()
 
     def _rejoin(self) -> None:
         old, tick = self.uav_id, self.removed_at_tick
         log.warning(
-            "UAV %d was removed from the run at tick %d (its liveliness was gone longer than the "
-            "plant's departure grace); joining again",
+            "UAV %d is not ours in the plant's chain of tick %d (the plant removed it: its "
+            "liveliness was gone longer than the departure grace; or the plant restarted); "
+            "joining again",
             old,
             tick,
         )
         self.unwire()  # not under self.work: the measurement's handler may be waiting for it
         reply = self.rejoin()  # JoinFailed: the agent exits with it
         with self.work:
-            self._adopt(reply, reply.header.tick)
+            self._adopt(reply, rejoined=True)
         self.wire()
         print(
             f"swarm agent: UAV {old} rejoined run {self.run_id} as UAV {self.uav_id}, "
@@ -431,7 +449,7 @@ def serve(args: argparse.Namespace) -> int:
             want = args.id + i if args.id else 0
             name = base if n == 1 else f"{base}-{i}"
             ask = functools.partial(join, bus, run_id, role, want, name, args.join_timeout)
-            agents.append(Agent(bus, run_id, ask(), args.solver, inbox, rejoin=ask))
+            agents.append(Agent(bus, run_id, ask(), args.solver, inbox, rejoin=ask, name=name))
             if i == 0:
                 # The fault injector once the scenario is known (its [faults] rules and seed,
                 # the sim time of partitions), random streams per process (its first UAV).

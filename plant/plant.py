@@ -99,6 +99,7 @@ class Plant:
         self.progress = False
         self.held: set[int] = set()  # UAVs whose last sample ran on a held command
         self.assigned: dict[tuple[str, int], tuple[int, np.ndarray]] = {}  # (name, pid) -> id
+        self.agent_names: dict[int, str] = {}  # uav id -> the name of the agent flying it
         self.joined_at: dict[int, float] = {}
         _, loiter_mps = safe_mode_settings(sc)
         # A missing command: the UAV's policy on its true pose, else its plan (swarm.command_hold).
@@ -131,6 +132,7 @@ class Plant:
             pose = self._spawn_pose(a.uav_id)
             self.assigned[who] = (a.uav_id, pose)
             self.joined_at[a.uav_id] = time.monotonic()
+            self.agent_names[a.uav_id] = req.agent_name
             self.pending_add.append((a.uav_id, pose))
             self.joins.append(a.uav_id)
             log.info(
@@ -236,7 +238,7 @@ class Plant:
     def _topology(self, links, departed=(), joined=(), reason="membership") -> bytes:
         m = msg.new(msg.Topology, self.run_id, self.tick, self._stamp_ns(), reason=reason)
         for u, p in links:
-            m.links.add(uav_id=u, predecessor_id=p)
+            m.links.add(uav_id=u, predecessor_id=p, agent_name=self.agent_names.get(u, ""))
         m.departed.extend(departed)
         m.joined.extend(joined)
         return msg.encode(m)

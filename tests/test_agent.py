@@ -78,12 +78,12 @@ def test_a_process_flying_several_uavs_fails_if_one_of_them_fails():
     assert run_all([Fake(1, 3), Fake(2, ZeroDivisionError("bug"))]) == 3
 
 
-def _topology(tick: int, links: dict[int, int]) -> bytes:
+def _topology(tick: int, links: dict[int, int], names: dict[int, str] | None = None) -> bytes:
     from swarm import messages as msg
 
     t = msg.new(msg.Topology, "run", tick, tick * 10**8, reason="membership")
     for u, p in links.items():
-        t.links.add(uav_id=u, predecessor_id=p)
+        t.links.add(uav_id=u, predecessor_id=p, agent_name=(names or {}).get(u, ""))
     return msg.encode(t)
 
 
@@ -308,3 +308,50 @@ def test_a_silent_agent_asks_the_plant_for_its_chain():
     a.asked_at -= 5.0
     a._check_membership()
     assert joins == [1] and a.uav_id == 5
+
+
+def test_a_restarted_plant_is_joined_again():
+    """A plant that crashed and was restarted (Docker's restart policy) has an empty chain
+    and ticks from 0 again: the agents' check finds their UAV missing from the chain it
+    answers, whatever its tick, and they join it; its ticks then count as new."""
+    import time
+
+    from swarm import keys
+
+    joins = []
+    a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=2, pred_id=1, tick=0))
+    a.wait_s = 0.0
+    for k in range(50):
+        a.handle(("measurement", "k", _measurement(k)))
+    a.handle(("topology", "k", _topology(3, {1: 0})))  # a late one, pushed: not a removal
+    a._check_membership()
+    assert joins == []
+    bus.answers[keys.topology_key("run")] = [_topology(0, {})]  # the new plant, no one yet
+    a.measured_at = time.monotonic() - 5.0
+    a._check_membership()
+    assert joins == [1] and a.pilot.last_tick == -1
+    a.handle(("measurement", "k", _measurement(0)))  # the new plant's first tick is flown
+    assert a.pilot.last_tick == 0 and len(bus.puts) == 2 * 51
+    a.handle(("topology", "k", _topology(1, {1: 0, 3: 1, 2: 3})))  # and its chain applies
+    assert a.pred_id == 3
+
+
+def test_our_uav_id_flown_by_another_agent_is_not_ours():
+    """A restarted plant gives ids in join order: the agent that joins it first may get our old
+    id. The chain names each UAV's agent; ours is missing from it, so we join too."""
+    import time
+
+    from swarm import keys
+
+    joins = []
+    a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=3, pred_id=2, tick=0))
+    a.name, a.wait_s = "follower-me", 0.0
+    a.handle(("measurement", "k", _measurement(0)))
+    bus.answers[keys.topology_key("run")] = [_topology(9, {1: 0, 2: 1}, {2: "follower-me"})]
+    a.measured_at = time.monotonic() - 5.0
+    a._check_membership()
+    assert joins == []  # ours, by name
+    bus.answers[keys.topology_key("run")] = [_topology(0, {2: 0}, {2: "follower-other"})]
+    a.asked_at -= 5.0
+    a._check_membership()
+    assert joins == [1] and a.uav_id == 3

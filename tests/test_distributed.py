@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import subprocess
 import threading
 import time
 
@@ -239,3 +240,33 @@ def test_agent_without_router_fails_clearly():
     _, err = agent.communicate(timeout=30)
     assert agent.returncode == 2
     assert "cannot open a Zenoh session" in err
+
+
+def test_agents_rejoin_a_restarted_plant(router):
+    """The plant SIGKILLed mid-run and started again (as Docker's restart policy does): its
+    ticks start again at 0 and its chain is empty. The agents find their UAVs missing from
+    it and join it; the new run completes with every UAV converged. Real time at 20x."""
+    run_id = "replant"
+    args = ("paper", "--connect", router, "--run-id", run_id, "--realtime", "--speed", "20")
+    first = start("plant", *args)
+    agents = _agents(router, run_id, 3)
+    flying = threading.Event()
+    with Bus(connect=[router]) as bus:
+        bus.subscribe(keys.measurement_key(run_id, 3), lambda k, p: flying.set() if p else None)
+        assert flying.wait(60.0), "the first run did not start"
+        time.sleep(1.0)  # ~20 s of flight
+        first.kill()
+        first.wait(10)
+    second = start("plant", *args)
+    try:
+        summary = _summary(second, 120)
+    except subprocess.TimeoutExpired:
+        for p in (second, *agents):
+            stop(p)
+        tails = [p.communicate()[1][-1500:] for p in (second, *agents)]
+        pytest.fail("the second run did not end; plant and agents said:\n" + "\n--\n".join(tails))
+    codes = _wait_all(agents)
+    assert codes == [0, 0, 0], codes
+    assert sorted(summary["joins"]) == [1, 2, 3] and summary["ticks"] == 400
+    for u in summary["uavs"]:
+        assert u["rms_error_second_half_m"] < 0.05, u

@@ -316,12 +316,14 @@ class JoinReply(_message.Message):
     def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., accepted: _Optional[bool] = ..., reason: _Optional[str] = ..., uav_id: _Optional[int] = ..., role: _Optional[_Union[Role, str]] = ..., predecessor_id: _Optional[int] = ..., spawn: _Optional[_Union[Pose2D, _Mapping]] = ..., scenario_toml: _Optional[str] = ..., run_id: _Optional[str] = ...) -> None: ...
 
 class Link(_message.Message):
-    __slots__ = ("uav_id", "predecessor_id")
+    __slots__ = ("uav_id", "predecessor_id", "agent_name")
     UAV_ID_FIELD_NUMBER: _ClassVar[int]
     PREDECESSOR_ID_FIELD_NUMBER: _ClassVar[int]
+    AGENT_NAME_FIELD_NUMBER: _ClassVar[int]
     uav_id: int
     predecessor_id: int
-    def __init__(self, uav_id: _Optional[int] = ..., predecessor_id: _Optional[int] = ...) -> None: ...
+    agent_name: str
+    def __init__(self, uav_id: _Optional[int] = ..., predecessor_id: _Optional[int] = ..., agent_name: _Optional[str] = ...) -> None: ...
 
 class Topology(_message.Message):
     __slots__ = ("header", "links", "departed", "joined", "reason")
