@@ -48,9 +48,6 @@ from swarm.transport import Bus, TransportError, drain
 
 log = logging.getLogger("swarm.agent")
 
-STATUS_CODES = {0: pb.SOLVER_STATUS_SOLVED, 1: pb.SOLVER_STATUS_MAX_ITER,
-                2: pb.SOLVER_STATUS_PRIMAL_INFEASIBLE, 3: pb.SOLVER_STATUS_NUMERICAL_ERROR,
-                4: pb.SOLVER_STATUS_INVALID_INPUT, 5: pb.SOLVER_STATUS_NOT_RUN}  # fmt: skip
 PLANT_GONE_S = 15.0  # exit when the plant's token has been gone this long
 STATE_POLL_S = 2e-4  # waiting for a late predecessor state: look again this often
 # No measurement for this long while flying: ask the plant for its chain (were we removed?).
@@ -284,7 +281,9 @@ class Agent:
             msg.make_header(msg.Telemetry, run_id=self.run_id, tick=k, stamp_ns=stamp,
                             uav_id=self.uav_id)
         )  # fmt: skip
-        t.solver_status = STATUS_CODES.get(qp.status.value, pb.SOLVER_STATUS_NUMERICAL_ERROR)
+        t.solver_status = msg.SOLVER_STATUS_BY_NAME.get(
+            qp.status.name, pb.SOLVER_STATUS_NUMERICAL_ERROR
+        )
         t.solver_iterations, t.solver_residual = int(qp.iterations), float(qp.residual)
         t.solve_time_ns, t.step_time_ns = int(qp.solve_time_s * 1e9), int(step.step_time_s * 1e9)
         t.mode, t.staleness_ticks = mode, int(stale)

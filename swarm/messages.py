@@ -37,6 +37,7 @@ from swarm.proto import swarm_pb2 as pb
 __all__ = [
     "MESSAGE_CLASSES",
     "SCHEMA_VERSION",
+    "SOLVER_STATUS_BY_NAME",
     "SUPPORTED_SCHEMA_VERSIONS",
     "UAV_MESSAGE_CLASSES",
     "AgentState",
@@ -120,6 +121,12 @@ MsgType = pb.MsgType
 Mode = pb.Mode
 SolverStatus = pb.SolverStatus
 Role = pb.Role
+
+# The wire's SolverStatus by the name of the swarm.qp.QPStatus it reports (the names are the
+# same, tests/test_messages.py): for an agent's telemetry and a simulated run's recording.
+SOLVER_STATUS_BY_NAME: Final[dict[str, int]] = {
+    name.removeprefix("SOLVER_STATUS_"): value for name, value in pb.SolverStatus.items()
+}
 
 # Top-level (headed) message classes and the Header.msg_type each must carry.
 _MSG_TYPES: Final[dict[type[Message], int]] = {

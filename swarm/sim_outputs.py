@@ -51,15 +51,8 @@ __all__ = [
     "write_outputs",
 ]
 
-# swarm.qp status values (0 solved .. 5 not run) -> wire enum, as the agent maps them.
-_STATUS = {
-    0: msg.SolverStatus.Value("SOLVER_STATUS_SOLVED"),
-    1: msg.SolverStatus.Value("SOLVER_STATUS_MAX_ITER"),
-    2: msg.SolverStatus.Value("SOLVER_STATUS_PRIMAL_INFEASIBLE"),
-    3: msg.SolverStatus.Value("SOLVER_STATUS_NUMERICAL_ERROR"),
-    4: msg.SolverStatus.Value("SOLVER_STATUS_INVALID_INPUT"),
-    5: msg.SolverStatus.Value("SOLVER_STATUS_NOT_RUN"),
-}
+# swarm.qp status values -> wire enum, as the agent maps them.
+_STATUS = {s.value: msg.SOLVER_STATUS_BY_NAME[s.name] for s in QPStatus}
 _NOT_RUN = msg.SolverStatus.Value("SOLVER_STATUS_NOT_RUN")
 _NUMERICAL_ERROR = msg.SolverStatus.Value("SOLVER_STATUS_NUMERICAL_ERROR")
 

@@ -472,3 +472,14 @@ def test_peek_header_and_class_of() -> None:
     with pytest.raises(sm.DecodeError) as info:
         sm.peek_header(b"")
     assert info.value.kind == "missing_header"
+
+
+def test_every_solver_status_has_its_wire_twin():
+    """Agents and simulated recordings report a QPStatus by its name on the wire."""
+    from swarm.proto import swarm_pb2 as pb
+    from swarm.qp import QPStatus
+
+    by_name = sm.SOLVER_STATUS_BY_NAME
+    for s in QPStatus:
+        assert by_name[s.name] == pb.SolverStatus.Value("SOLVER_STATUS_" + s.name)
+    assert by_name["NOT_RUN"] == pb.SOLVER_STATUS_NOT_RUN == 6
