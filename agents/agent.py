@@ -153,19 +153,20 @@ class Agent:
         self._wired = []
         self.bus.undeclare(keys.state_key(self.run_id, self.uav_id))
         self.bus.undeclare(keys.command_key(self.run_id, self.uav_id))
-        if self.pred_sub is not None:
-            self.bus.unsubscribe(self.pred_sub.subscriber)
-            self.pred_sub = None
+        self._drop_pred_sub()
 
     @property
     def pred_id(self) -> int:
         return self.pilot.pred_id
 
     # ------------------------------------------------------------------ wiring
-    def _relink(self, pred_id: int, tick: int) -> None:
+    def _drop_pred_sub(self) -> None:
         if self.pred_sub is not None:
             self.bus.unsubscribe(self.pred_sub.subscriber)
             self.pred_sub = None
+
+    def _relink(self, pred_id: int, tick: int) -> None:
+        self._drop_pred_sub()
         with self.pilot_lock:
             self.pilot.relink(pred_id, tick)
         self._waited_out_at = None
@@ -322,26 +323,38 @@ class Agent:
                 self.on_measurement(m)
         elif tag == "topology":
             t = msg.try_decode(msg.Topology, payload, self.drops, run_id=self.run_id, log=log)
-            # The plant publishes tick k's topology before tick k's measurements, from the same
-            # chain; measurements are handled on their own thread, so a topology can be handled
-            # after a later measurement. Once a measurement or topology of its tick or later
-            # has been handled it says nothing new, and an older one would re-link to a stale
-            # chain.
-            if t is None or t.header.tick <= self.chain_tick:
-                return
-            self.chain_tick = t.header.tick
-            links = {ln.uav_id: ln.predecessor_id for ln in t.links}
-            if self.uav_id not in links:
-                # Removed (our token was gone longer than the plant's departure grace: a hang,
-                # a partition), unless the chain is from before our join.
-                if t.header.tick > self.joined_tick:
-                    self.removed_at_tick = t.header.tick
-            elif links[self.uav_id] != self.pred_id:
-                self._relink(links[self.uav_id], self.pilot.last_tick + 1)
+            if t is not None:
+                self._on_topology(t)
         elif tag == "summary" and msg.try_decode(
             msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log
         ):
             self.done.set()
+
+    def _on_topology(self, t, current: bool = False) -> None:
+        """A chain from the plant: pushed (``current`` False: it may arrive late) or its
+        answer to our query (the chain now)."""
+        # Ours: our UAV, flown by us (a restarted plant may have given its id to another agent
+        # that joined it first).
+        mine = next((ln for ln in t.links if ln.uav_id == self.uav_id), None)
+        ours = mine is not None and mine.agent_name in ("", self.name)
+        if current and not ours:
+            # Removed whatever its tick: also by a *restarted* plant, whose ticks start at 0.
+            self.removed_at_tick = t.header.tick
+            return
+        # The plant publishes tick k's topology before tick k's measurements, from the same
+        # chain; measurements are handled on their own thread, so a topology can be handled
+        # after a later measurement. Once a measurement or topology of its tick or later has
+        # been handled it says nothing new, and an older one would re-link to a stale chain.
+        if t.header.tick <= self.chain_tick:
+            return
+        self.chain_tick = t.header.tick
+        if not ours:
+            # Removed (our token was gone longer than the plant's departure grace: a hang, a
+            # partition), unless the chain is from before our join.
+            if t.header.tick > self.joined_tick:
+                self.removed_at_tick = t.header.tick
+        elif mine.predecessor_id != self.pred_id:
+            self._relink(mine.predecessor_id, self.pilot.last_tick + 1)
 
     # ------------------------------------------------------------------ membership
     def _check_membership(self) -> None:
@@ -349,9 +362,8 @@ class Agent:
         published while we were hung or cut off is lost to us, so after SILENT_S without a
         measurement (while the plant lives) we ask the plant for its chain. Before, an agent
         removed that way idled until the end of the run (measured: ``swarm up --chaos
-        stop:2@40-100 --realtime --speed 10``). The answer is the plant's chain now, so a
-        chain without our UAV means removed whatever its tick: also from a *restarted* plant,
-        whose ticks start again at 0 (a pushed topology that old would be a late one)."""
+        stop:2@40-100 --realtime --speed 10``). The answer is the plant's chain now
+        (:meth:`_on_topology`), also that of a restarted plant."""
         now = time.monotonic()
         if (
             self.removed_at_tick is None
@@ -362,16 +374,9 @@ class Agent:
             self.asked_at = now
             for raw in self.bus.query(keys.topology_key(self.run_id), b"", timeout_s=1.0):
                 t = msg.try_decode(msg.Topology, raw, self.drops, run_id=self.run_id, log=log)
-                if t is None:
-                    continue
-                # Ours: our UAV flown by us (a restarted plant may have given its id to
-                # another agent that joined it first).
-                mine = [ln for ln in t.links if ln.uav_id == self.uav_id]
-                if not mine or mine[0].agent_name not in ("", self.name):
-                    self.removed_at_tick = t.header.tick
-                else:
+                if t is not None:
                     with self.work:
-                        self.handle(("topology", "", raw))
+                        self._on_topology(t, current=True)
         if self.removed_at_tick is not None and self.rejoin is not None and not self.done.is_set():
             self._rejoin()
 

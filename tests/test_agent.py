@@ -17,6 +17,7 @@ def _bare_agent() -> Agent:
     a.work, a.done, a.failure = threading.Lock(), threading.Event(), None
     a.inbox, a.plant_gone_since = queue.SimpleQueue(), None
     a.measured_at = a.removed_at_tick = None  # never measured: no membership check
+    a.name = ""  # an agent name the plant's links may carry
     return a
 
 
