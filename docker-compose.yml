@@ -38,6 +38,10 @@ services:
       - --listen=tcp/0.0.0.0:7447
       - --no-multicast-scouting
       - --rest-http-port=8000
+    environment:
+      # Receive workers of their own (zenohd's default is 2): a client cut off the network
+      # blocks one in a lingering close() for up to 10 s (swarm/cli.py, ZENOH_RUNTIMES).
+      ZENOH_RUNTIME: "(rx: (worker_threads: 8))"
     init: true
     ports:
       # Loopback by default (host tools can `--connect tcp/127.0.0.1:7447`); set

@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 
 from swarm import keys
-from swarm.cli import SINGLE_THREAD_RUNTIME
+from swarm.cli import ZENOH_RUNTIMES
 from swarm.launcher import free_port
 from swarm.launcher import swarm_cmd as swarm
 from swarm.transport import Bus, drain
@@ -187,8 +187,8 @@ def run_floor(
     ep = f"tcp/127.0.0.1:{free_port()}"
     rid, me = f"floor{n}", [sys.executable, str(Path(__file__).resolve())]
     common = ["--connect", ep, "--mode", mode, "--run-id", rid, "--timeout-s", str(timeout_s)]
-    # Plant and agents on the one-worker Zenoh runtime `swarm plant|agent` set (swarm/cli.py).
-    env = {"ZENOH_RUNTIME": SINGLE_THREAD_RUNTIME} | dict(os.environ)
+    # Plant and agents on the Zenoh runtime `swarm plant|agent` set (swarm/cli.py).
+    env = {"ZENOH_RUNTIME": ZENOH_RUNTIMES["agent"]} | dict(os.environ)
     t_end = time.monotonic() + timeout_s
     router = subprocess.Popen(swarm("router", "--listen", ep), stdout=subprocess.DEVNULL)
     procs, agents, ok = [router], [], False

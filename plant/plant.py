@@ -90,6 +90,7 @@ class Plant:
         # duplicate once; the values, not the message, which would keep the whole command)
         self._telemetry: dict[tuple[int, int], tuple] = {}  # (xe, ye, u1, u2, its, ns, status)
         self.command_misses = 0
+        self.misses_by_uav: dict[int, int] = {}
         self.commands_rejected = 0
         self.departures: list[int] = []
         self.joins: list[int] = []
@@ -337,6 +338,7 @@ class Plant:
                     self.hold.received(u, *got[u])
                 else:
                     self.command_misses += 1
+                    self.misses_by_uav[u] = self.misses_by_uav.get(u, 0) + 1
                     missed.append(u)
                     self.hold.missed(u, self.world.pose(u))
                 cmds[i] = self.hold.command(u)
@@ -582,6 +584,7 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         data = summary.to_dict()
         data.update(
             command_misses=plant.command_misses,
+            command_misses_by_uav={str(u): n for u, n in sorted(plant.misses_by_uav.items())},
             commands_rejected=plant.commands_rejected,
             safe_commands=plant.hold.safe_commands,
             planned_commands=plant.hold.planned_commands,

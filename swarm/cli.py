@@ -390,20 +390,35 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
-# One Zenoh worker thread, every stage handed over to it, for the plant and the agents (set
-# before zenoh is imported; an environment value wins). Each received message otherwise wakes a
-# chain of runtime threads: measured (bench/distributed.py) 30 % less CPU per message, and with
-# 50 agent processes on 2 cores that CPU is the tick time.
-SINGLE_THREAD_RUNTIME = (
-    "(app: (worker_threads: 1), rx: (handover: app), tx: (handover: app), "
-    "net: (handover: app), acc: (handover: app))"
-)
+# Zenoh's runtime per process (set before zenoh is imported; an environment value wins).
+# - Plant and agents: one worker thread for the application, transmit, network and accept
+#   stages. Each received message otherwise wakes a chain of runtime threads: measured
+#   (bench/distributed.py) 30 % less CPU per message, and with 50 agent processes on 2 cores
+#   that CPU is the tick time.
+# - Every process: a receive stage of its own, with RX_WORKERS threads. Zenoh closes the TCP
+#   socket of an expired link on a receive worker, and the socket lingers (SO_LINGER, 10 s
+#   compiled in): close() blocks that thread until the unreachable peer acknowledges or 10 s
+#   pass. With the receive stage on the one worker, one follower cut off the network (iptables
+#   DROP in its namespace, tests/test_partition.py) froze every peer process: no UAV's
+#   command reached the plant for 10 s and more, and no lease expired. With its own workers, a
+#   cut peer blocks one or two of them per process and the rest of the swarm flies on. The
+#   price, measured in interleaved runs: 8-12 % more CPU per agent tick (README, Performance).
+RX_WORKERS = 8
+ZENOH_RUNTIMES = {
+    "plant": (
+        f"(app: (worker_threads: 1), rx: (worker_threads: {RX_WORKERS}), "
+        "tx: (handover: app), net: (handover: app), acc: (handover: app))"
+    ),
+    "router": f"(rx: (worker_threads: {RX_WORKERS}))",
+}
+ZENOH_RUNTIMES["agent"] = ZENOH_RUNTIMES["plant"]
+ZENOH_RUNTIMES["record"] = ZENOH_RUNTIMES["router"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
-    if args.command in ("plant", "agent"):
-        os.environ.setdefault("ZENOH_RUNTIME", SINGLE_THREAD_RUNTIME)
+    if args.command in ZENOH_RUNTIMES:
+        os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIMES[args.command])
     handler = COMMANDS[args.command]
     from swarm import jit
 
