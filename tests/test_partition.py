@@ -1,14 +1,18 @@
 """A follower cut off the network: the rest of the swarm flies on, the plant removes it, it rejoins.
 
 Two network namespaces of the test's own joined by a veth pair, as two hosts: the router, the
-plant, the leader and UAV 3 on one, UAV 2 on the other. The cut is an iptables DROP of every
-packet in UAV 2's namespace (no RST, no ICMP: TCP links stay half open, as when a radio link
-dies). Peer mode, the default of a small swarm, where every process holds a link to UAV 2.
+plant, the leader and the last follower on one, the cut followers on the other. The cut is an
+iptables DROP of every packet in their namespace (no RST, no ICMP: TCP links stay half open,
+as when a radio link dies). Peer mode (the default of a small swarm) with one follower cut,
+and client mode with two.
 
 Before the Zenoh runtime of swarm/cli.py gave the receive stage workers of its own, this froze
 every process (the socket of the expired link lingers in a blocking close() on the one
-runtime thread): no command of any UAV reached the plant from 1 s after the cut to the end of
-the run, and UAV 2 was never removed (2 of 2 runs; 0 of 7 since).
+runtime thread): no command of any UAV reached the plant from 1 s after the cut on, for 10 s
+or to the end of the run, and UAV 2 was not removed (peer mode; in the 3 runs whose log was
+read). In client mode the router alone
+holds the cut links; with Zenoh's default of 2 receive workers, two cut clients froze it (3 of
+3 runs with the recorder running, as here).
 Needs root, iproute2 and iptables (.ci/run installs the two where they are missing).
 """
 
@@ -86,29 +90,43 @@ def _wait_for(path: Path, text: str, timeout_s: float) -> None:
     raise AssertionError(f"{path.name}: no {text!r} within {timeout_s:g} s:\n{path.read_text()}")
 
 
-def test_a_follower_cut_off_does_not_stall_the_others(two_hosts, tmp_path):
+@pytest.mark.parametrize(
+    ("mode", "cut_ids"),
+    [
+        # Peer mode: every process holds a link to the cut UAV.
+        ("peer", (2,)),
+        # Client mode: only the router does, one per cut client; two of them blocked a router
+        # with Zenoh's default of 2 receive workers (every other UAV's commands late for 10 s).
+        ("client", (2, 3)),
+    ],
+)
+def test_followers_cut_off_do_not_stall_the_others(two_hosts, tmp_path, mode, cut_ids):
     host, cut = two_hosts
     ep = f"tcp/{HOST_IP}:7447"
-    common = ["--connect", ep, "--mode", "peer", "--run-id", "partition"]
+    common = ["--connect", ep, "--mode", mode, "--run-id", "partition"]
+    ids = [1, *cut_ids, max(cut_ids) + 1]  # the leader, the cut followers, one behind them
+    last = ids[-1]
     summary = tmp_path / "summary.json"
-    logs = {n: tmp_path / f"{n}.log" for n in ("router", "plant", "uav1", "uav2", "uav3")}
+    names = ("router", "recorder", "plant", *(f"uav{u}" for u in ids))
+    logs = {n: tmp_path / f"{n}.log" for n in names}
     procs = [_start_in(host, logs["router"], "router", "--listen", ep)]
     try:
         time.sleep(0.5)
+        # As `swarm up` runs it: a subscriber to every topic, on the router's host.
+        procs.append(
+            _start_in(host, logs["recorder"], "record", *common, "--out", str(tmp_path / "rec"))
+        )
         plant = _start_in(
             host, logs["plant"], "plant", "paper", *common, "--realtime", "--speed", str(SPEED),
-            "--json", str(summary),
+            "--json", str(summary), "--min-agents", str(len(ids)),
         )  # fmt: skip
         procs.append(plant)
-        procs.append(_start_in(host, logs["uav1"], "agent", "--role", "leader", *common))
-        _wait_for(logs["plant"], "UAV 1 joined", 30)
-        uav2 = ["agent", "--role", "follower", "--id", "2", *common, "--listen", f"tcp/{CUT_IP}:0"]
-        procs.append(_start_in(cut, logs["uav2"], *uav2))
-        _wait_for(logs["plant"], "UAV 2 joined", 30)
-        procs.append(
-            _start_in(host, logs["uav3"], "agent", "--role", "follower", "--id", "3", *common)
-        )
-        _wait_for(logs["plant"], "UAV 3 flies from tick 0", 30)
+        for u in ids:
+            role = ["--role", "leader"] if u == 1 else ["--role", "follower", "--id", str(u)]
+            where = [cut, "--listen", f"tcp/{CUT_IP}:0"] if u in cut_ids else [host]
+            procs.append(_start_in(where[0], logs[f"uav{u}"], "agent", *role, *common, *where[1:]))
+            _wait_for(logs["plant"], f"UAV {u} joined", 30)
+        _wait_for(logs["plant"], f"UAV {last} flies from tick 0", 30)
         time.sleep(CUT_AFTER_S)
         _iptables(cut, "-A", "INPUT", "-j", "DROP")
         _iptables(cut, "-A", "OUTPUT", "-j", "DROP")
@@ -122,17 +140,20 @@ def test_a_follower_cut_off_does_not_stall_the_others(two_hosts, tmp_path):
         assert plant.returncode == 0, everything
         data = json.loads(summary.read_text())
         misses = {int(u): n for u, n in data["command_misses_by_uav"].items()}
+        print(f"\n{mode}, UAVs {cut_ids} cut: late commands per UAV {misses}")
         # The leader never waits for anyone: not one of its commands may be late.
         assert misses.get(1, 0) <= 2, (misses, everything)
-        # UAV 3 waits once for its silent predecessor's state (0.25 s = 5 ticks), then bridges.
-        assert misses.get(3, 0) <= 15, (misses, everything)
-        # UAV 2 is removed on its lease (1 s) and the departure grace (3 s): about 80 ticks of
-        # 20 per second; 120 allow 2 s more on a loaded machine.
-        assert data["departures"] == [2], everything
-        assert misses[2] <= 120, (misses, everything)
-        # Back on the network, UAV 2's agent finds itself removed and joins again (its old id).
-        assert data["joins"].count(2) == 2, everything
-        assert "rejoined" in logs["uav2"].read_text(), everything
+        # The UAV behind the cut ones waits once for its silent predecessor's state (0.25 s =
+        # 5 ticks), then bridges.
+        assert misses.get(last, 0) <= 15, (misses, everything)
+        # A cut UAV is removed on its lease (1 s) and the departure grace (3 s): about 80 ticks
+        # of 20 per second; 120 allow 2 s more on a loaded machine.
+        assert sorted(data["departures"]) == list(cut_ids), everything
+        for u in cut_ids:
+            assert misses[u] <= 120, (misses, everything)
+            # Back on the network, its agent finds itself removed and joins again (its old id).
+            assert data["joins"].count(u) == 2, everything
+            assert "rejoined" in logs[f"uav{u}"].read_text(), everything
         for u in data["uavs"]:
             assert u["final_error_m"] < 0.5, (u, everything)
     finally:
