@@ -194,6 +194,10 @@ class Agent:
                 return
         except keys.InvalidKeyError:
             return
+        if alive and self.plant_gone_since is not None:
+            log.info("the plant is back (its liveliness token)")
+        elif not alive and self.plant_gone_since is None:
+            log.warning("the plant's liveliness token is gone")
         self.plant_gone_since = None if alive else time.monotonic()
 
     # ------------------------------------------------------------------ control
@@ -372,7 +376,10 @@ class Agent:
             and now - max(self.measured_at, self.asked_at) > SILENT_S
         ):
             self.asked_at = now
-            for raw in self.bus.query(keys.topology_key(self.run_id), b"", timeout_s=1.0):
+            answers = self.bus.query(keys.topology_key(self.run_id), b"", timeout_s=1.0)
+            if not answers:
+                log.info("no measurement for %g s, no answer to our query of the chain", SILENT_S)
+            for raw in answers:
                 t = msg.try_decode(msg.Topology, raw, self.drops, run_id=self.run_id, log=log)
                 if t is not None:
                     with self.work:

@@ -115,7 +115,7 @@ class Plant:
             req = msg.decode(msg.JoinRequest, payload, run_id=self.run_id)
         except msg.DecodeError as err:
             if self.drops.record(err):
-                log.warning("dropping malformed join request: %s", err)
+                log.warning("dropping malformed join request (%d bytes): %s", len(payload), err)
             return self._reply(False, f"malformed join request: {err}")
         role = "leader" if req.role == pb.ROLE_LEADER else "follower"
         who = (req.agent_name, req.pid)

@@ -32,8 +32,12 @@ from swarm.launcher import swarm_cmd
 pytestmark = [pytest.mark.zenoh, pytest.mark.netns]
 
 HOST_IP, CUT_IP = "10.77.0.1", "10.77.0.2"
-SPEED = 10.0  # paper: 400 ticks of 0.5 s, so 20 ticks per wall second
+SPEED = 10.0  # paper: ticks of 0.5 s, so 20 ticks per wall second
 CUT_AFTER_S, CUT_FOR_S = 3.0, 8.0
+# 300 s of flight (30 s wall) leave 19 s after the network's return for the rejoin: Zenoh's
+# reconnection (a connect attempt begun during the cut waits out its SYN's retransmissions) and
+# the query of the chain took 3 s here, and more than the 9 s of the paper's 200 s in a CI run.
+DURATION = "scenario.duration_s=300"
 
 
 def _ip(*args: str) -> None:
@@ -118,7 +122,7 @@ def test_followers_cut_off_do_not_stall_the_others(two_hosts, tmp_path, mode, cu
         )
         plant = _start_in(
             host, logs["plant"], "plant", "paper", *common, "--realtime", "--speed", str(SPEED),
-            "--json", str(summary), "--min-agents", str(len(ids)),
+            "--json", str(summary), "--min-agents", str(len(ids)), "--set", DURATION,
         )  # fmt: skip
         procs.append(plant)
         for u in ids:
