@@ -10,6 +10,7 @@ Agents join through a queryable and are watched through liveliness tokens.
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import logging
 import math
@@ -89,8 +90,7 @@ class Plant:
         # (uav, tick) -> what the summary needs of the Telemetry its command carried (a
         # duplicate once; the values, not the message, which would keep the whole command)
         self._telemetry: dict[tuple[int, int], tuple] = {}  # (xe, ye, u1, u2, its, ns, status)
-        self.command_misses = 0
-        self.misses_by_uav: dict[int, int] = {}
+        self.misses_by_uav: collections.Counter[int] = collections.Counter()
         self.commands_rejected = 0
         self.departures: list[int] = []
         self.joins: list[int] = []
@@ -107,6 +107,11 @@ class Plant:
         self.hold = CommandHold(
             self.dt, command_timeout_s, loiter_mps, sc.vehicle, (sc.mpc.du_min, sc.mpc.du_max)
         )
+
+    @property
+    def command_misses(self) -> int:
+        """Commands missed (held), all UAVs."""
+        return self.misses_by_uav.total()
 
     # ------------------------------------------------------------------ membership
     def on_join(self, payload: bytes) -> bytes:
@@ -337,8 +342,7 @@ class Plant:
                 if u in got:
                     self.hold.received(u, *got[u])
                 else:
-                    self.command_misses += 1
-                    self.misses_by_uav[u] = self.misses_by_uav.get(u, 0) + 1
+                    self.misses_by_uav[u] += 1
                     missed.append(u)
                     self.hold.missed(u, self.world.pose(u))
                 cmds[i] = self.hold.command(u)

@@ -404,15 +404,19 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 #   cut peer blocks one or two of them per process and the rest of the swarm flies on. The
 #   price, measured in interleaved runs: 8-12 % more CPU per agent tick (README, Performance).
 RX_WORKERS = 8
+_RX = f"rx: (worker_threads: {RX_WORKERS})"
+# Plant and agents: the other stages on the one application worker.
+_ONE_WORKER = (
+    f"(app: (worker_threads: 1), {_RX}, "
+    "tx: (handover: app), net: (handover: app), acc: (handover: app))"
+)
+_ZENOH_DEFAULT = f"({_RX})"  # router and recorder: Zenoh's default otherwise
 ZENOH_RUNTIMES = {
-    "plant": (
-        f"(app: (worker_threads: 1), rx: (worker_threads: {RX_WORKERS}), "
-        "tx: (handover: app), net: (handover: app), acc: (handover: app))"
-    ),
-    "router": f"(rx: (worker_threads: {RX_WORKERS}))",
+    "plant": _ONE_WORKER,
+    "agent": _ONE_WORKER,
+    "router": _ZENOH_DEFAULT,
+    "record": _ZENOH_DEFAULT,
 }
-ZENOH_RUNTIMES["agent"] = ZENOH_RUNTIMES["plant"]
-ZENOH_RUNTIMES["record"] = ZENOH_RUNTIMES["router"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -45,12 +45,13 @@ def marked_processes() -> list[int]:
     return pids
 
 
-def start(*args: str, **kw) -> subprocess.Popen:
-    """Start ``swarm ARGS`` as a child of the test process (tracked, killed at the end)."""
+def start(*args: str, prefix: tuple[str, ...] = (), **kw) -> subprocess.Popen:
+    """Start ``swarm ARGS`` as a child of the test process (tracked, killed at the end);
+    ``prefix``: a command that runs it, e.g. ``("ip", "netns", "exec", NS)``."""
     kw.setdefault("stdout", subprocess.PIPE)
     kw.setdefault("stderr", subprocess.PIPE)
     kw.setdefault("text", True)
-    proc = subprocess.Popen(swarm_cmd(*args), cwd=ROOT, start_new_session=True, **kw)
+    proc = subprocess.Popen([*prefix, *swarm_cmd(*args)], cwd=ROOT, start_new_session=True, **kw)
     STARTED.append(proc)
     return proc
 

@@ -183,6 +183,14 @@ def test_test_override_router_runs_swarm_router(monkeypatch):
     assert router["healthcheck"]["test"][0] == "CMD"
 
 
+def test_zenohd_router_has_the_runtime_of_swarm_router():
+    """zenohd cannot import swarm/cli.py: its ZENOH_RUNTIME is a copy, kept equal here."""
+    from swarm.cli import ZENOH_RUNTIMES
+
+    router = load(COMPOSE)["services"]["router"]
+    assert router["environment"]["ZENOH_RUNTIME"] == ZENOH_RUNTIMES["router"]
+
+
 def test_router_is_zenohd_without_multicast():
     router = load(COMPOSE)["services"]["router"]
     assert router["image"].startswith("eclipse/zenoh:")

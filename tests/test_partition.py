@@ -25,9 +25,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, STARTED, stop
-
-from swarm.launcher import swarm_cmd
+from conftest import start, stop
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.netns]
 
@@ -69,13 +67,10 @@ def two_hosts():
 
 
 def _start_in(ns: str, log: Path, *args: str) -> subprocess.Popen:
-    out = log.open("w")
-    proc = subprocess.Popen(
-        ["ip", "netns", "exec", ns, *swarm_cmd(*args)],
-        cwd=ROOT, stdout=out, stderr=subprocess.STDOUT, text=True, start_new_session=True,
-    )  # fmt: skip
-    STARTED.append(proc)
-    return proc
+    """``swarm ARGS`` in network namespace ``ns``, its output in ``log``."""
+    return start(
+        *args, prefix=("ip", "netns", "exec", ns), stdout=log.open("w"), stderr=subprocess.STDOUT
+    )
 
 
 def _iptables(ns: str, *args: str) -> None:
