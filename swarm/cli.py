@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,6 +28,20 @@ def _env(name: str, default: str | None = None) -> str | None:
 def _env_list(name: str) -> list[str]:
     value = _env(name)
     return [v.strip() for v in value.split(",") if v.strip()] if value else []
+
+
+# Zenoh's endpoint form: <protocol>/<address>[?<metadata>][#<config>]. Only the form is checked
+# here (Zenoh knows its protocols); without it a typo met a page of Zenoh's JSON5 parser.
+_ENDPOINT = re.compile(r"[A-Za-z][A-Za-z0-9+.-]*/[^?#\s]+(\?[^#\s]*)?(#\S*)?")
+
+
+def endpoint(text: str) -> str:
+    """An argparse type: a Zenoh endpoint such as ``tcp/127.0.0.1:7447``."""
+    if not _ENDPOINT.fullmatch(text):
+        raise argparse.ArgumentTypeError(
+            f"expected a Zenoh endpoint <protocol>/<address>, e.g. tcp/127.0.0.1:7447, got {text!r}"
+        )
+    return text
 
 
 def _positive_float(text: str) -> float:
@@ -89,6 +104,7 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
         "--connect",
         action="append",
         default=None,  # SWARM_CONNECT when no --connect is given (see main)
+        type=endpoint,
         metavar="ENDPOINT",
         help="Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable) "
         "[env SWARM_CONNECT]",
@@ -97,6 +113,7 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
         "--listen",
         action="append",
         default=[],
+        type=endpoint,
         metavar="ENDPOINT",
         help="Zenoh endpoint to listen on (repeatable)",
     )
@@ -271,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--listen",
         action="append",
         default=[],
+        type=endpoint,
         metavar="ENDPOINT",
         help="endpoint to listen on (default tcp/0.0.0.0:7447)",
     )
@@ -384,9 +402,15 @@ COMMANDS = {
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse a command line, environment defaults applied (also used to check compose files)."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     if getattr(args, "zenoh_process", False) and args.connect is None:
         args.connect = _env_list("SWARM_CONNECT")  # --connect replaces it, never adds to it
+        for value in args.connect:
+            try:
+                endpoint(value)
+            except argparse.ArgumentTypeError as exc:
+                parser.error(f"environment SWARM_CONNECT: {exc}")
     return args
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from swarm import config as cfg
 from swarm.chaos import ChaosAction, chaos_of_scenario, parse_chaos
 from swarm.cpu_latency import cpu_latency_request
+from swarm.faults import parse_rules
 from swarm.metrics import RunSummary, UavMetrics, format_table
 from swarm.progress import Progress
 
@@ -109,6 +110,7 @@ class Launcher:
         self.summary: dict | None = None
         self.progress = Progress(self.sc.ticks)
         self.failed: Child | None = None
+        parse_rules(list(args.faults))  # a bad --fault fails here, not in a child
         self.chaos = parse_chaos(list(args.chaos) + chaos_of_scenario(self.sc))
         self.uavs_per_agent = int(getattr(args, "uavs_per_agent", 1) or 1)
         if self.uavs_per_agent > 1 and any(c.kind in ("kill", "stop") for c in self.chaos):

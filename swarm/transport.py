@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import json
 import queue
+import re
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -36,6 +37,16 @@ Callback = Callable[[str, bytes], None]
 
 class TransportError(RuntimeError):
     """The Zenoh session could not be opened or used (bad endpoint, config file)."""
+
+
+# Zenoh's errors end with the Rust source line that raised them (" at /root/.cargo/...rs:388."):
+# noise to a user, so it is cut from the message.
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?")
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """``exc``'s message without Zenoh's Rust source locations."""
+    return _RUST_LOCATION.sub("", str(exc)).strip()
 
 
 def make_config(
@@ -56,7 +67,7 @@ def make_config(
     try:
         conf = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     except Exception as exc:  # zenoh raises its own ZError with the parser's message
-        raise TransportError(f"--zenoh-config {config_file}: {exc}") from None
+        raise TransportError(f"--zenoh-config {config_file}: {zenoh_message(exc)}") from None
     try:
         conf.insert_json5("mode", json.dumps(mode))
         conf.insert_json5("scouting/multicast/enabled", "false")
@@ -71,7 +82,7 @@ def make_config(
         # A 1 s lease detects a dead (SIGKILLed, SIGSTOPped) peer quickly; the default is 10 s.
         conf.insert_json5("transport/link/tx/lease", "1000")
     except Exception as exc:
-        raise TransportError(f"zenoh config: {exc}") from None
+        raise TransportError(f"zenoh config: {zenoh_message(exc)}") from None
     return conf
 
 
@@ -111,7 +122,7 @@ class Bus:
         try:
             self._session = zenoh.open(self._conf)
         except Exception as exc:
-            raise TransportError(f"cannot open a Zenoh session: {exc}") from None
+            raise TransportError(f"cannot open a Zenoh session: {zenoh_message(exc)}") from None
         return self
 
     def __exit__(self, *exc: object) -> None:

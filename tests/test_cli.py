@@ -53,6 +53,63 @@ def test_bad_scenario_file(tmp_path):
     assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["plant", "paper", "--connect", "garbage"],
+        ["agent", "--role", "leader", "--connect", "127.0.0.1:7447"],
+        ["router", "--listen", "tcp/"],
+        ["record", "--run-id", "r", "--listen", "tcp/127.0.0.1:7447 x"],
+    ],
+)
+def test_a_malformed_endpoint_is_refused_before_zenoh_sees_it(args):
+    out = _swarm(*args)
+    assert out.returncode == 2
+    assert "expected a Zenoh endpoint <protocol>/<address>" in out.stderr
+    assert "Json5Err" not in out.stderr and "Traceback" not in out.stderr
+
+
+def test_endpoints_of_every_form_zenoh_documents_are_accepted():
+    for ep in (
+        "tcp/127.0.0.1:7447",
+        "tcp/[::1]:7447",
+        "udp/host-a:7447",
+        "unixsock-stream/tmp/zenoh.sock",
+        "tls/router.example:7447?iface=eth0#rel=1",
+    ):
+        args = build_parser().parse_args(["agent", "--role", "leader", "--connect", ep])
+        assert args.connect == [ep]
+
+
+def test_a_malformed_swarm_connect_names_the_variable(monkeypatch):
+    from swarm.cli import parse_args
+
+    monkeypatch.setenv("SWARM_CONNECT", "tcp/127.0.0.1:7447,oops")
+    with pytest.raises(SystemExit) as exit_info:
+        parse_args(["plant", "paper"])
+    assert exit_info.value.code == 2
+    monkeypatch.setenv("SWARM_CONNECT", "tcp/127.0.0.1:7447,udp/10.0.0.2:7447")
+    assert parse_args(["plant", "paper"]).connect == ["tcp/127.0.0.1:7447", "udp/10.0.0.2:7447"]
+
+
+def test_no_router_is_one_line_without_zenohs_source_locations():
+    from swarm.launcher import free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
+    out = _swarm("agent", "--role", "leader", "--connect", ep, "--join-timeout", "1")
+    assert out.returncode == 2
+    err = out.stderr.strip().splitlines()[-1]
+    assert err.startswith("swarm agent: error: cannot open a Zenoh session") and ep in err
+    assert ".rs:" not in err
+
+
+def test_swarm_up_refuses_a_bad_fault_rule_before_starting_a_child():
+    out = _swarm("up", "paper", "--fault", "drop:nosuch")
+    assert out.returncode == 2
+    assert "--fault 'drop:nosuch': unknown target 'nosuch'" in out.stderr
+    assert "plant failed" not in out.stderr and "PROGRESS" not in out.stdout
+
+
 def test_bad_arguments_exit_2():
     out = _swarm("up", "--followers", "-3")
     assert out.returncode == 2 and "--followers" in out.stderr
