@@ -104,7 +104,9 @@ class Bus:
         connect_timeout_s: float = 30.0,
         linger_s: float = 0.0,
     ) -> None:
+        connect = list(connect)
         self._conf = make_config(mode, connect, listen, config_file, connect_timeout_s)
+        self._connect, self._connect_timeout_s = connect, connect_timeout_s
         # Closing a session drops what is still queued for a slow peer (measured: an agent's
         # last trace and fault counters missing from the recording in 12 of 32 loaded runs):
         # a process that published waits this long before closing.
@@ -122,7 +124,13 @@ class Bus:
         try:
             self._session = zenoh.open(self._conf)
         except Exception as exc:
-            raise TransportError(f"cannot open a Zenoh session: {zenoh_message(exc)}") from None
+            text = zenoh_message(exc)
+            if self._connect and "Unable to connect" in text:
+                text += (
+                    f" (waited {self._connect_timeout_s:g} s: is a Zenoh router, `swarm router`"
+                    " or zenohd, listening there?)"
+                )
+            raise TransportError(f"cannot open a Zenoh session: {text}") from None
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -100,7 +100,7 @@ def test_no_router_is_one_line_without_zenohs_source_locations():
     assert out.returncode == 2
     err = out.stderr.strip().splitlines()[-1]
     assert err.startswith("swarm agent: error: cannot open a Zenoh session") and ep in err
-    assert ".rs:" not in err
+    assert ".rs:" not in err and "waited 1 s: is a Zenoh router" in err
 
 
 def test_swarm_up_refuses_a_bad_fault_rule_before_starting_a_child():
