@@ -50,7 +50,13 @@ def memory_mb(pid: int) -> tuple[float, float]:
     return kb["Rss"] / 1024, (kb["Private_Clean"] + kb["Private_Dirty"]) / 1024
 
 
-def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) -> dict:
+def run_size(
+    n: int,
+    duration_s: float,
+    mode: str = "peer",
+    per_agent: int = 1,
+    agent_faults: tuple[str, ...] = (),
+) -> dict:
     ep = f"tcp/127.0.0.1:{free_port()}"
     rid = f"bench{n}"
     procs = [subprocess.Popen(swarm("router", "--listen", ep), stdout=subprocess.DEVNULL)]
@@ -94,6 +100,7 @@ def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) 
                 "600",
                 "--mode",
                 mode,
+                *(x for rule in agent_faults for x in ("--fault", rule)),
             ),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
@@ -160,6 +167,7 @@ def run_size(n: int, duration_s: float, mode: str = "peer", per_agent: int = 1) 
         "cpu_ms_per_tick": cpu_ms,
         "mode": mode,
         "uavs_per_agent": per_agent,
+        "agent_faults": list(agent_faults),
         "agent_processes": len(counts),
         "rss_mb_per_uav": sum(rss) / n if rss and len(rss) == len(counts) else None,
     }
@@ -211,6 +219,15 @@ def main() -> int:
         help="UAVs per agent process (default 1: one process per UAV, the architecture)",
     )
     ap.add_argument(
+        "--agent-fault",
+        action="append",
+        default=[],
+        metavar="RULE",
+        help="a fault rule for every agent (swarm agent --fault), for ablations: with "
+        "drop:state:p=1 no follower hears its predecessor and each flies its safe-mode command "
+        "(no reference: no MPC, no telemetry), so the tick is the agents' I/O alone",
+    )
+    ap.add_argument(
         "--cpu-latency",
         choices=("off", "on", "both"),
         default="both",
@@ -232,7 +249,9 @@ def main() -> int:
         for rep in range(a.repeats):
             for latency_us in settings:  # back to back: the same machine load for all
                 with cpu_latency_request(latency_us, who="bench") as held:
-                    rows.append(run_size(n, a.duration_s, a.mode, a.uavs_per_agent))
+                    rows.append(
+                        run_size(n, a.duration_s, a.mode, a.uavs_per_agent, tuple(a.agent_fault))
+                    )
                     if not a.no_floor:
                         rows[-1]["floor"] = run_floor(n, round(a.duration_s / PAPER_DT_S), a.mode)
                 rows[-1].update(
