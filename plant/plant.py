@@ -154,11 +154,15 @@ class Plant:
         idx = self.chain.order.index(uav_id)
         if self.tick == 0 and not self.world.uav_ids:  # before the run: the scenario's poses
             return spawn_pose(self.sc, idx)
-        # Mid-run: behind the current tail, on its heading.
-        tail = [u for u in self.chain.order if u != uav_id and u in self.world.uav_ids]
+        # Mid-run: behind the current tail, on its heading. The tail may have joined since the
+        # last tick and not fly yet: two agents joining between the same ticks spawned on one
+        # spot (seen: two cut-off followers rejoining together, minimum separation 0 m).
+        poses = {u: self.world.pose(u) for u in self.world.uav_ids}
+        poses.update((u, pose) for u, pose in self.pending_add if u in self.chain)
+        tail = [u for u in self.chain.order if u != uav_id and u in poses]
         if not tail:
             return spawn_pose(self.sc, idx)
-        p = self.world.pose(tail[-1])
+        p = poses[tail[-1]]
         back = self.sc.fleet.spawn_spacing_m
         return np.array([p[0] - back * math.cos(p[2]), p[1] - back * math.sin(p[2]), p[2]])
 

@@ -155,6 +155,9 @@ def test_followers_cut_off_do_not_stall_the_others(two_hosts, tmp_path, mode, cu
             assert "rejoined" in logs[f"uav{u}"].read_text(), everything
         for u in data["uavs"]:
             assert u["final_error_m"] < 0.5, (u, everything)
+        # Cut UAVs rejoin together: each spawns behind the one before it (they spawned on one
+        # spot, 0 m apart, before the plant placed a join behind one not yet flying).
+        assert data["min_separation_m"] > 5.0, everything
     finally:
         for p in reversed(procs):
             stop(p)
