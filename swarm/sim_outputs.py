@@ -268,18 +268,24 @@ class Recording:
     summary: msg.RunSummary | None = None
     topologies: list[msg.Topology] = field(default_factory=list)
     counts: dict[str, int] = field(default_factory=dict)
+    scenario_toml: str = ""  # the plant's ScenarioInfo: the scenario flown, overrides applied
 
     @property
     def ticks(self) -> int:
         return len(self.t_s)
 
     def scenario(self) -> cfg.Scenario | None:
-        """The run's scenario: the metadata's TOML, else the shipped scenario named by the
-        RunSummary; None if neither is available."""
+        """The run's scenario: the metadata's TOML (`swarm sim`), else the plant's recorded
+        ScenarioInfo (`swarm record`), else the shipped scenario named by the RunSummary; None
+        if none is available. Without the ScenarioInfo a run flown with ``--set`` overrides was
+        measured with the shipped scenario's duration: the recomputed "second half" was the
+        wrong ticks (seen: 1.95 m against the plant's 5e-12 m after a rejoin)."""
         text = self.metadata.get("scenario_toml")
         if text:
             overrides = [o for o in self.metadata.get("overrides", "").splitlines() if o]
             return cfg.loads(text, overrides)
+        if self.scenario_toml:
+            return cfg.loads(self.scenario_toml)
         name = self.metadata.get("scenario") or (self.summary.scenario if self.summary else "")
         if name:
             try:
@@ -385,6 +391,7 @@ def load_recording(path: str | Path) -> Recording:
     traces: list[msg.NetworkTrace] = []
     summary = None
     topologies: list[msg.Topology] = []
+    scenario_toml = ""
     run_id = meta.get("run_id", "")
     dt = 0.0
     scanned = fast is None
@@ -426,6 +433,8 @@ def load_recording(path: str | Path) -> Recording:
             summary = m
         elif kind is msg.Topology:
             topologies.append(m)
+        elif kind is msg.ScenarioInfo:
+            scenario_toml = scenario_toml or m.scenario_toml
         else:
             continue
         if not run_id:
@@ -457,7 +466,7 @@ def load_recording(path: str | Path) -> Recording:
         state_mode=st[..., 5], status=tel[..., 14], iterations=tel[..., 15],
         residual=tel[..., 16], solve_time_s=tel[..., 17] * 1e-9, step_time_s=tel[..., 18] * 1e-9,
         mode=tel[..., 19], has_tel=~np.isnan(tel[..., 14]), summary=summary,
-        topologies=topologies, counts=counts,
+        topologies=topologies, counts=counts, scenario_toml=scenario_toml,
     )  # fmt: skip
     if traces:
         tr = traces[0]

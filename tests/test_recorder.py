@@ -18,7 +18,10 @@ from swarm.sim_outputs import load_recording, recompute_summary
 pytestmark = pytest.mark.zenoh
 
 RUN = "rec"
-TICKS = 400  # paper: 200 s at 0.5 s
+# The paper flown 150 s instead of its 200 (300 ticks of 0.5 s): the recording must measure the
+# run with the scenario flown, not the shipped one (its "second half" then starts at 75 s).
+DURATION_S = 150
+TICKS = 300
 UAVS = (1, 2, 3)
 
 
@@ -40,8 +43,9 @@ def recorded(tmp_path_factory):
         time.sleep(0.5)
         # A generous lockstep deadline: a loaded test machine must not turn into command misses.
         plant = start(
-            "plant", "paper", "--connect", endpoint, "--run-id", RUN, "--deadline-ms", "30000"
-        )
+            "plant", "paper", "--connect", endpoint, "--run-id", RUN, "--deadline-ms", "30000",
+            "--set", f"scenario.duration_s={DURATION_S}",
+        )  # fmt: skip
         roles = ["leader", "follower", "follower"]
         agents = [
             start("agent", "--role", r, "--connect", endpoint, "--run-id", RUN) for r in roles
@@ -103,6 +107,7 @@ def test_metrics_from_the_mcap_equal_the_plant_summary(recorded):
     summary, _, path = recorded
     rec = load_recording(path)
     assert rec.uav_ids == list(UAVS) and rec.ticks == TICKS
+    assert rec.scenario().scenario.duration_s == DURATION_S  # the plant's ScenarioInfo
     got = recompute_summary(rec).to_dict()
     assert got["ticks"] == summary["ticks"]
     assert got["min_separation_m"] == summary["min_separation_m"]
