@@ -198,6 +198,20 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
+def _recorded(x: float) -> float:
+    """A RunSummary metric as a number: the wire carries no NaN, and sends a metric without
+    samples (a UAV gone before the second half) as -1; every metric is >= 0 otherwise."""
+    return float("nan") if x < 0 else x
+
+
+def _same(recomputed: float, recorded: float) -> bool:
+    """One metric, recomputed and as the run reported it (both missing counts as the same)."""
+    got, want = recomputed, _recorded(recorded)
+    if math.isnan(got) or math.isnan(want):
+        return math.isnan(got) and math.isnan(want)
+    return math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12)
+
+
 def metrics_markdown(rec: Recording) -> str:
     """The recomputed metrics as a markdown table (and the recorded RunSummary's, if any)."""
     s = recompute_summary(rec)
@@ -236,17 +250,18 @@ def metrics_markdown(rec: Recording) -> str:
         for u in rs.uavs:
             m = mine.get(u.uav_id)
             same = m is not None and all(
-                math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+                _same(a, b)
                 for a, b in (
                     (m.rms_error_m, u.rms_error_m),
                     (m.rms_error_second_half_m, u.rms_error_second_half_m),
                     (m.final_error_m, u.final_error_m),
                 )
             )
-            lines.append(
-                f"| {u.uav_id} | {_fmt(u.rms_error_m)} | {_fmt(u.rms_error_second_half_m)} "
-                f"| {_fmt(u.final_error_m)} | {'yes' if same else 'NO'} |"
+            rms, half, final = (
+                _fmt(_recorded(x))
+                for x in (u.rms_error_m, u.rms_error_second_half_m, u.final_error_m)
             )
+            lines.append(f"| {u.uav_id} | {rms} | {half} | {final} | {'yes' if same else 'NO'} |")
     counts = ", ".join(f"`{t}` {n}" for t, n in sorted(rec.counts.items()))
     lines += ["", f"Messages per topic: {counts}", ""]
     return "\n".join(lines)

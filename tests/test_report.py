@@ -66,6 +66,30 @@ def test_report_without_trace_or_summary(paper, tmp_path):
     assert "100 ticks" in md and "RunSummary" not in md
 
 
+def test_a_uav_gone_before_the_second_half_matches_its_summary(paper):
+    """The RunSummary sends a metric without samples as -1 (no NaN on the wire), the
+    recomputation gives NaN: the same, shown as n/a (every departed UAV read 'NO' before)."""
+    import dataclasses
+
+    from swarm.report import metrics_markdown
+    from swarm.sim_outputs import load_recording, recompute_summary
+
+    _, path, _ = paper
+    rec = load_recording(path)
+    rec.has_tel = rec.has_tel & (rec.t_s < 80.0)[:, None]  # UAV telemetry ends at 80 s of 200
+    again = recompute_summary(rec)
+    assert all(np.isnan(u.rms_error_second_half_m) for u in again.uavs)
+    for wire, u in zip(rec.summary.uavs, again.uavs, strict=True):  # as the plant sends them
+        for f in dataclasses.fields(u):
+            v = getattr(u, f.name)
+            if f.name != "id" and hasattr(wire, f.name):
+                setattr(wire, f.name, -1.0 if isinstance(v, float) and np.isnan(v) else v)
+    md = metrics_markdown(rec)
+    own = md[md.index("own RunSummary") :]
+    assert own.count("| yes |") == len(rec.uav_ids) and "| NO |" not in own
+    assert own.count("| n/a |") == len(rec.uav_ids) and "| -1 |" not in own
+
+
 def test_report_of_a_missing_file_is_a_usage_error(tmp_path):
     proc = start("report", str(tmp_path / "nope.mcap"), "--out", str(tmp_path))
     _, err = proc.communicate(timeout=60)
