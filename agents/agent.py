@@ -54,6 +54,12 @@ STATE_POLL_S = 2e-4  # waiting for a late predecessor state: look again this oft
 SILENT_S = 1.0
 
 
+# The UAV whose network trajectory of solver.trace_tick is kept (Fig 9), as in `swarm sim`: one
+# is all the figure shows. Every agent kept its own before: 0.3-8 MB each after the run (the
+# plain network runs to tolerance), 44 of a 50-UAV recording's 52 MB.
+TRACE_UAV = 1
+
+
 class JoinFailed(RuntimeError):
     pass
 
@@ -256,24 +262,24 @@ class Agent:
             self._telemetry(cmd.telemetry, k, stamp, out.step, int(out.mode), out.stale_ticks)
         self.bus.put(keys.command_key(self.run_id, u), msg.encode(cmd, check=False))
         self.bus.put(keys.state_key(self.run_id, u), msg.encode(state, check=False))
-        if out.step is not None and k == self.sc.solver.trace_tick:
+        if out.step is not None and k == self.sc.solver.trace_tick and u == TRACE_UAV:
             # Kept for the end of the run: running the plain network (hundreds of
             # iterations) now would delay the next ticks.
             p = self.pilot.ctrl.problem
             qp = (p.P.copy(), p.q.copy(), p.G, p.h.copy(), p.lb, p.ub)
-            self._trace_qp = (k, stamp, qp)
+            self._trace_qp = (k, stamp, u, qp)
 
     def _trace(self) -> None:
         """The paper network's state trajectory on the trace tick's QP (Fig 9), published at
         the end of the run for the recorder."""
         if self._trace_qp is None:
             return
-        k, stamp, qp = self._trace_qp
+        k, stamp, uav_id, qp = self._trace_qp  # the UAV then: it may have rejoined as another
         traj = solve_with_trajectory(*qp, tol=self.sc.solver.tol)
         if traj is None:
             return
         t = msg.new(
-            msg.NetworkTrace, self.run_id, k, stamp, self.uav_id,
+            msg.NetworkTrace, self.run_id, k, stamp, uav_id,
             n_iterations=traj.shape[0], n_states=traj.shape[1],
         )  # fmt: skip
         t.values.extend(traj.ravel().tolist())

@@ -6,7 +6,7 @@ at close (``FAULTS {json}`` on stderr); the recorder writes every ``FaultCounter
 on ``swarm/<run>/faults`` to the MCAP. The last recorded counters of each process (its total)
 must equal what its injector logged, rule by rule, and be nonzero.
 
-The agents publish their network trace (~0.3 MB) after the run, then their final counters:
+The leader's agent publishes its network trace (~0.3 MB) after the run, then its final counters:
 this also checks that a process's last messages reach the recorder before its session closes
 (swarm.transport.Bus linger_s; without it the last trace and counters of an agent were missing
 from the recording in ~40 % of loaded runs in peer mode).

@@ -82,9 +82,11 @@ def test_every_published_message_is_recorded(recorded):
         safe = int((rec.state_mode[:, j] == msg.Mode.Value("MODE_SAFE")).sum())
         assert safe <= 3, f"UAV {u}: {safe} ticks without a reference"
         expected[f"/uav/{u}/telemetry"] = TICKS - safe
-        expected[f"/uav/{u}/trace"] = 1  # the network trajectory of solver.trace_tick (Fig 9)
+    # The network trajectory of solver.trace_tick (Fig 9): the leader's alone, as in swarm sim.
+    expected["/uav/1/trace"] = 1
     for topic, n in expected.items():
         assert counts.get(topic) == n, (topic, counts.get(topic), n)
+    assert not [t for t in counts if t.endswith("/trace") and t != "/uav/1/trace"], counts
     # derived foxglove poses: one per Measurement / AgentState
     for u in UAVS:
         assert counts[pose_topic(u)] == TICKS
