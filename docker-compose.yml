@@ -41,7 +41,7 @@ services:
     environment:
       # Receive workers of their own (zenohd's default is 2): a client cut off the network
       # blocks one in a lingering close() for up to 10 s (swarm/cli.py, ZENOH_RUNTIMES).
-      ZENOH_RUNTIME: "(rx: (worker_threads: 8))"
+      ZENOH_RUNTIME: "(rx: (worker_threads: 16))"
     init: true
     ports:
       # Loopback by default (host tools can `--connect tcp/127.0.0.1:7447`); set

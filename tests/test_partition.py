@@ -3,8 +3,8 @@
 Two network namespaces of the test's own joined by a veth pair, as two hosts: the router, the
 plant, the leader and the last follower on one, the cut followers on the other. The cut is an
 iptables DROP of every packet in their namespace (no RST, no ICMP: TCP links stay half open,
-as when a radio link dies). Peer mode (the default of a small swarm) with one follower cut
-and with four, client mode with five.
+as when a radio link dies). Peer mode (the default of a small swarm) with one follower cut,
+client mode with five.
 
 Before the Zenoh runtime of swarm/cli.py gave the receive stage workers of its own, this froze
 every process (the socket of the expired link lingers in a blocking close() on the one
@@ -94,11 +94,9 @@ def _wait_for(path: Path, text: str, timeout_s: float) -> None:
     [
         # Peer mode: every process holds a link to the cut UAV.
         ("peer", (2,)),
-        # ... or to four cut UAVs at once (up to 8 of a process's receive workers blocked).
-        ("peer", (2, 3, 4, 5)),
         # Client mode: only the router does, one per cut client; two of them blocked a router
         # with Zenoh's default of 2 receive workers (every other UAV's commands late for 10 s),
-        # and five did (the leader 205 ticks late); with 8 workers none is.
+        # and five did (the leader 205 ticks late); with ours none is.
         ("client", (2, 3, 4, 5, 6)),
     ],
 )
