@@ -427,8 +427,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 #   command reached the plant for 10 s and more, and no lease expired. With its own workers, a
 #   cut peer blocks one or two of them per process and the rest of the swarm flies on. The
 #   price, measured in interleaved runs: 8-12 % more CPU per agent tick (README, Performance).
-#   16, not 8: with four peers cut at once, 8 froze the leader (141 commands late) in 1 of 6
-#   runs, 16 in none of 6; 4, 8 and 16 cost the same.
+#   16, not 8: with four peers cut at once, 3 of 15 runs failed with 8 (one the leader frozen,
+#   141 commands late), none of 6 with 16; 4, 8 and 16 cost the same.
 RX_WORKERS = 16
 _RX = f"rx: (worker_threads: {RX_WORKERS})"
 # Plant and agents: the other stages on the one application worker.
