@@ -506,19 +506,7 @@ class Plant:
             departures=len(self.departures),
         )
         for u in s.uavs:
-            u = _finite(u)
-            m.uavs.add(
-                uav_id=u.id,
-                rms_error_m=u.rms_error_m,
-                rms_error_second_half_m=u.rms_error_second_half_m,
-                final_error_m=u.final_error_m,
-                max_u_violation=u.max_u_violation,
-                solver_iterations_p50=u.solver_iterations_p50,
-                solver_iterations_p99=u.solver_iterations_p99,
-                solver_iterations_max=u.solver_iterations_max,
-                solve_time_p50_s=u.solve_time_p50_s,
-                solve_time_p99_s=u.solve_time_p99_s,
-            )
+            msg.add_uav_summary(m, u)
         return m
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
@@ -530,17 +518,6 @@ class Plant:
                 if u in poses:
                     pos[k, j] = poses[u]
         return np.asarray(ids), pos
-
-
-def _finite(u):
-    """The wire carries no NaN: a metric without samples (a UAV that left before the second
-    half) is sent as -1."""
-    import dataclasses
-
-    vals = {f.name: getattr(u, f.name) for f in dataclasses.fields(u)}
-    return dataclasses.replace(
-        u, **{k: -1.0 for k, v in vals.items() if isinstance(v, float) and not math.isfinite(v)}
-    )
 
 
 def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:

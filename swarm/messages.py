@@ -19,6 +19,7 @@ Pure python: no zenoh, rerun or mcap import here (agents import this module).
 from __future__ import annotations
 
 import logging
+import math
 import struct
 import threading
 import zlib
@@ -36,6 +37,7 @@ from swarm.proto import swarm_pb2 as pb
 
 __all__ = [
     "MESSAGE_CLASSES",
+    "NO_SAMPLES",
     "SCHEMA_VERSION",
     "SOLVER_STATUS_BY_NAME",
     "SUPPORTED_SCHEMA_VERSIONS",
@@ -71,12 +73,15 @@ __all__ = [
     "TrackingError",
     "UavSummary",
     "UavTruth",
+    "add_uav_summary",
     "class_of",
     "command_and_state",
     "decode",
     "encode",
     "make_header",
     "message_class",
+    "metric_from_wire",
+    "metric_to_wire",
     "msg_type_of",
     "new",
     "peek_header",
@@ -217,6 +222,37 @@ def msg_type_of(cls: type[Message]) -> int:
         return _MSG_TYPES[cls]
     except KeyError:
         raise TypeError(f"{cls.__name__} is not a top-level swarm message") from None
+
+
+# A RunSummary metric without samples (a UAV gone before the second half: NaN) goes on the wire
+# as this: the wire carries no NaN (receivers reject it), and every metric is >= 0 otherwise.
+NO_SAMPLES: Final = -1.0
+
+
+def metric_to_wire(x: float) -> float:
+    """A metric for a RunSummary: ``x``, or :data:`NO_SAMPLES` for NaN or infinity."""
+    return x if math.isfinite(x) else NO_SAMPLES
+
+
+def metric_from_wire(x: float) -> float:
+    """A RunSummary's metric as a number: NaN for :data:`NO_SAMPLES`."""
+    return float("nan") if x < 0 else x
+
+
+_UAV_SUMMARY_METRICS: Final = (
+    "rms_error_m", "rms_error_second_half_m", "final_error_m", "max_u_violation",
+    "solver_iterations_p50", "solver_iterations_p99", "solve_time_p50_s", "solve_time_p99_s",
+)  # fmt: skip
+
+
+def add_uav_summary(summary: pb.RunSummary, u: Any) -> None:
+    """Append one UAV's metrics ``u`` (a swarm.metrics.UavMetrics) to ``summary``, each as the
+    wire carries it (:func:`metric_to_wire`); the plant and `swarm sim` both send them so."""
+    summary.uavs.add(
+        uav_id=u.id,
+        solver_iterations_max=u.solver_iterations_max,
+        **{name: metric_to_wire(getattr(u, name)) for name in _UAV_SUMMARY_METRICS},
+    )
 
 
 def make_header(

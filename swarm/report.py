@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm import messages as msg
 from swarm.sim_outputs import Recording, load_recording, recompute_summary
 
 __all__ = ["FIGURES", "main", "metrics_markdown", "write_report"]
@@ -198,15 +199,9 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
-def _recorded(x: float) -> float:
-    """A RunSummary metric as a number: the wire carries no NaN, and sends a metric without
-    samples (a UAV gone before the second half) as -1; every metric is >= 0 otherwise."""
-    return float("nan") if x < 0 else x
-
-
 def _same(recomputed: float, recorded: float) -> bool:
     """One metric, recomputed and as the run reported it (both missing counts as the same)."""
-    got, want = recomputed, _recorded(recorded)
+    got, want = recomputed, msg.metric_from_wire(recorded)
     if math.isnan(got) or math.isnan(want):
         return math.isnan(got) and math.isnan(want)
     return math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12)
@@ -258,7 +253,7 @@ def metrics_markdown(rec: Recording) -> str:
                 )
             )
             rms, half, final = (
-                _fmt(_recorded(x))
+                _fmt(msg.metric_from_wire(x))
                 for x in (u.rms_error_m, u.rms_error_second_half_m, u.final_error_m)
             )
             lines.append(f"| {u.uav_id} | {rms} | {half} | {final} | {'yes' if same else 'NO'} |")

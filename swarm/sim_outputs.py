@@ -18,7 +18,6 @@ No rerun or matplotlib import here.
 from __future__ import annotations
 
 import io
-import math
 import re
 import struct
 from collections.abc import Iterable, Iterator
@@ -161,30 +160,17 @@ def _plant_state(res, run_id: str, k: int, s: int) -> msg.PlantState:
     return m
 
 
-def _finite(x: float) -> float:
-    return x if math.isfinite(x) else -1.0
-
-
 def _summary_msg(res, run_id: str, n_ticks: int) -> msg.RunSummary:
     s: RunSummary = res.summary
     dt = res.scenario.scenario.dt_s
     m = msg.new(
         msg.RunSummary, run_id, n_ticks, round(n_ticks * dt * 1e9),
         scenario=s.scenario, solver=s.solver, ticks=s.ticks, wall_time_s=s.wall_time_s,
-        min_separation_m=_finite(s.min_separation_m), departures=0,
+        min_separation_m=msg.metric_to_wire(s.min_separation_m), departures=0,
         command_misses=res.faults.command_misses if getattr(res, "faults", None) else 0,
     )  # fmt: skip
     for u in s.uavs:
-        m.uavs.add(
-            uav_id=u.id, rms_error_m=_finite(u.rms_error_m),
-            rms_error_second_half_m=_finite(u.rms_error_second_half_m),
-            final_error_m=_finite(u.final_error_m), max_u_violation=_finite(u.max_u_violation),
-            solver_iterations_p50=_finite(u.solver_iterations_p50),
-            solver_iterations_p99=_finite(u.solver_iterations_p99),
-            solver_iterations_max=u.solver_iterations_max,
-            solve_time_p50_s=_finite(u.solve_time_p50_s),
-            solve_time_p99_s=_finite(u.solve_time_p99_s),
-        )  # fmt: skip
+        msg.add_uav_summary(m, u)
     return m
 
 

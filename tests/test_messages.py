@@ -483,3 +483,19 @@ def test_every_solver_status_has_its_wire_twin():
     for s in QPStatus:
         assert by_name[s.name] == pb.SolverStatus.Value("SOLVER_STATUS_" + s.name)
     assert by_name["NOT_RUN"] == pb.SOLVER_STATUS_NOT_RUN == 6
+
+
+def test_a_uav_summary_carries_a_metric_without_samples_as_no_samples() -> None:
+    """NaN never goes on the wire (receivers reject it): a UAV gone before the second half has
+    its second-half RMS sent as NO_SAMPLES, read back as NaN; every other value as it is."""
+    from swarm.metrics import UavMetrics
+
+    u = UavMetrics(7, 1.5, float("nan"), 0.25, 0.0, 3.0, 9.0, 12, 2e-5, float("inf"))
+    m = sm.new(sm.RunSummary, "r", 1, 1)
+    sm.add_uav_summary(m, u)
+    (w,) = m.uavs
+    assert (w.uav_id, w.rms_error_m, w.final_error_m, w.solver_iterations_max) == (7, 1.5, 0.25, 12)
+    assert w.rms_error_second_half_m == sm.NO_SAMPLES == w.solve_time_p99_s == -1.0
+    assert math.isnan(sm.metric_from_wire(w.rms_error_second_half_m))
+    assert sm.metric_from_wire(w.rms_error_m) == 1.5
+    assert sm.decode(sm.RunSummary, sm.encode(m), run_id="r").uavs[0] == w
