@@ -1,7 +1,7 @@
 """Transport floor of the lockstep tick: the swarm's messages, agents that compute nothing.
 
     python bench/transport_floor.py [--sizes 1 3 10 30 50] [--ticks 200] [--mode peer|client]
-                                    [--json PATH]
+                                    [--agents python [rust]] [--json PATH]
 
 How much of bench/distributed.py's lockstep tick is Zenoh-Python and the process layout, and how
 much the swarm's own work (protobuf, controller, integrator)? A router, a plant and N agents run
@@ -19,6 +19,12 @@ after 20 warm-up ticks. CPU: every process's, from /proc (ns, see cpu_s), read w
 pauses before the first counted tick and after the last. CPU lower bound of the tick = all
 processes' CPU per tick / os.cpu_count(): no overlap makes the tick shorter (and on a shared
 machine the cores are not all ours). ``--role plant|agent``: the children (the parent starts them).
+
+``--agents python rust`` runs each N twice, back to back: with these Python echo agents, then
+with the same echo agent written in Rust on Zenoh's own crate (``bench/floor_rs``, built here by
+``cargo build --release`` on first use, about 4 min; it needs cargo). The plant and the router
+stay as they are: the difference is what an agent process written in Rust would save in
+transport alone (issue #3's N = 50 target), measured in one run.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import json
 import os
 import queue
 import select
+import shutil
 import statistics
 import struct
 import subprocess
@@ -51,6 +58,25 @@ WARMUP = 20
 SETTLE_S = 0.5  # after the last agent's token: its subscriptions reach the plant's session
 PLANT_GONE_S = 15.0  # an agent exits when the plant's token is gone this long (agents/agent.py)
 HANDSHAKE_S = 30.0  # the plant waits this long for the parent at each CPU mark
+AGENTS = ("python", "rust")
+RUST_CRATE = ROOT / "bench" / "floor_rs"
+
+
+def rust_agent() -> Path:
+    """The Rust echo agent, built (or brought up to date) by cargo, in ``CARGO_TARGET_DIR``
+    (default the crate's ``target/``); RuntimeError without cargo or when the build fails."""
+    cargo = shutil.which("cargo")
+    if cargo is None:
+        raise RuntimeError("--agents rust needs cargo (Rust's build tool) on PATH")
+    build = subprocess.run(
+        [cargo, "build", "--release", "--locked", "--quiet", "--manifest-path",
+         str(RUST_CRATE / "Cargo.toml")],
+        capture_output=True, text=True, timeout=1800,
+    )  # fmt: skip
+    if build.returncode != 0:
+        raise RuntimeError(f"cargo build of {RUST_CRATE} failed:\n{build.stderr[-3000:]}")
+    target = Path(os.environ.get("CARGO_TARGET_DIR") or RUST_CRATE / "target")
+    return target / "release" / "swarm-floor-echo"
 
 
 def cpu_s(pid: int) -> float:
@@ -180,13 +206,22 @@ def _reap(p: subprocess.Popen, until: float) -> bool:
 
 
 def run_floor(
-    n: int, ticks: int, mode: str, warmup: int = WARMUP, timeout_s: float = 300.0
+    n: int,
+    ticks: int,
+    mode: str,
+    warmup: int = WARMUP,
+    timeout_s: float = 300.0,
+    language: str = "python",
 ) -> dict:
-    """One router, one echo plant and n echo agents on loopback; the floor numbers of one N.
-    Raises TimeoutError or RuntimeError when the run fails; no child outlives the call."""
+    """One router, one echo plant and n echo agents written in ``language`` (python or rust)
+    on loopback; the floor numbers of one N. Raises TimeoutError or RuntimeError when the run
+    fails; no child outlives the call."""
+    if language not in AGENTS:
+        raise ValueError(f"language: got {language!r}; allowed: {', '.join(AGENTS)}")
     ep = f"tcp/127.0.0.1:{free_port()}"
     rid, me = f"floor{n}", [sys.executable, str(Path(__file__).resolve())]
     common = ["--connect", ep, "--mode", mode, "--run-id", rid, "--timeout-s", str(timeout_s)]
+    agent_cmd = [str(rust_agent())] if language == "rust" else [*me, "--role", "agent"]
     # Plant and agents on the Zenoh runtime `swarm plant|agent` set (swarm/cli.py).
     env = {"ZENOH_RUNTIME": ZENOH_RUNTIMES["agent"]} | dict(os.environ)
     t_end = time.monotonic() + timeout_s
@@ -201,9 +236,7 @@ def run_floor(
         )  # fmt: skip
         procs.append(plant)
         for u in range(1, n + 1):
-            agents.append(
-                subprocess.Popen([*me, "--role", "agent", "--uav", str(u), *common], env=env)
-            )
+            agents.append(subprocess.Popen([*agent_cmd, "--uav", str(u), *common], env=env))
             procs.append(agents[-1])
         marks: list[dict] = []
         while True:  # one line at a time: the plant waits for a go after each MARK
@@ -235,7 +268,7 @@ def run_floor(
     cpu = {"plant": plant_ms, "router": router_ms, "agent_median": statistics.median(agent_ms),
            "agent_max": max(agent_ms), "agents_sum": sum(agent_ms), "total": total}  # fmt: skip
     return {
-        "n": n, "mode": mode, "ticks": ticks, **result, "cpu_ms_per_tick": cpu,
+        "n": n, "mode": mode, "agents": language, "ticks": ticks, **result, "cpu_ms_per_tick": cpu,
         "cpu_bound_ms": total / (os.cpu_count() or 1),
         "agent_exit_codes": [a.returncode for a in agents],
         "killed": killed,  # children still alive after the run (0 expected)
@@ -250,6 +283,10 @@ def main() -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1, 3, 10, 30, 50])
     ap.add_argument("--ticks", type=int, default=200, help="counted ticks (after 20 warm-up)")
     ap.add_argument("--mode", choices=("peer", "client"), default="peer")
+    ap.add_argument(
+        "--agents", choices=AGENTS, nargs="+", default=["python"],
+        help="the echo agents' language; several: each N once with each, back to back",
+    )  # fmt: skip
     ap.add_argument("--json", type=Path)
     ap.add_argument("--role", choices=("plant", "agent"), help=argparse.SUPPRESS)
     for opt, typ in (("--connect", str), ("--run-id", str), ("--n", int), ("--uav", int)):
@@ -263,25 +300,26 @@ def main() -> int:
         return echo_agent(a)
     rows = []
     for n in a.sizes:
-        try:
-            rows.append(run_floor(n, a.ticks, a.mode, timeout_s=a.timeout_s))
-        except (TimeoutError, RuntimeError) as exc:  # the children are gone; the next N runs
-            print(f"transport floor: {exc}", file=sys.stderr)
-            rows.append({"n": n, "mode": a.mode, "error": str(exc)})
+        for language in a.agents:
+            try:
+                rows.append(run_floor(n, a.ticks, a.mode, timeout_s=a.timeout_s, language=language))
+            except (TimeoutError, RuntimeError) as exc:  # the children are gone; the next runs
+                print(f"transport floor: {exc}", file=sys.stderr)
+                rows.append({"n": n, "mode": a.mode, "agents": language, "error": str(exc)})
     print(
         f"transport floor, {a.mode} mode, {a.ticks} ticks, {os.cpu_count()} CPUs; tick p50 and p99,"
     )
     print("CPU per tick of plant, router, agent (median), all; CPU bound = all / CPUs [ms]")
-    print("      N     p50     p99  misses   plant  router   agent     all   bound")
+    print("      N  agents     p50     p99  misses   plant  router   agent     all   bound")
     for r in rows:
         if "error" in r:
-            print(f"{r['n']:>7} {r['error']}")
+            print(f"{r['n']:>7} {r['agents']:>7} {r['error']}")
             continue
         c = r["cpu_ms_per_tick"]
         cpu = (c["plant"], c["router"], c["agent_median"], c["total"], r["cpu_bound_ms"])
         print(
-            f"{r['n']:>7} {r['tick_p50_ms']:>7.2f} {r['tick_p99_ms']:>7.2f} {r['misses']:>7} "
-            + " ".join(f"{x:>7.2f}" for x in cpu)
+            f"{r['n']:>7} {r['agents']:>7} {r['tick_p50_ms']:>7.2f} {r['tick_p99_ms']:>7.2f} "
+            f"{r['misses']:>7} " + " ".join(f"{x:>7.2f}" for x in cpu)
         )
     if a.json:
         out = {"sizes": rows, "mode": a.mode, "ticks": a.ticks, "cpus": os.cpu_count()}

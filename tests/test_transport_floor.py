@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -11,7 +12,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from transport_floor import run_floor
+from transport_floor import run_floor, rust_agent
 
 pytestmark = pytest.mark.zenoh
 
@@ -40,3 +41,24 @@ def test_floor_of_two_agents_in_peer_mode():
     assert r["killed"] == 0 and r["agent_exit_codes"] == [0, 0]
     assert len(r["pids"]) == 4  # router, plant, two agents
     assert [p for p in r["pids"] if _alive(p)] == []
+
+
+@pytest.mark.timeout(1800)  # the first cargo build of the Rust echo agent: about 4 min
+def test_floor_of_two_rust_agents_in_client_mode():
+    """The Rust echo agent (bench/floor_rs) speaks the Python plant's protocol on Zenoh's own
+    crate: every command in, every agent gone on the plant's summary."""
+    binary = rust_agent()
+    bad = subprocess.run([str(binary), "--uav", "0"], capture_output=True, text=True, timeout=10)
+    assert bad.returncode == 2 and '--uav: got "0"; allowed: an integer >= 1' in bad.stderr
+    r = run_floor(2, 30, "client", language="rust")
+    assert r["agents"] == "rust"
+    assert r["misses"] == 0 and r["warmup_misses"] == 0
+    assert 0 < r["tick_p50_ms"] <= r["tick_p99_ms"] and math.isfinite(r["tick_p99_ms"])
+    assert r["cpu_ms_per_tick"]["agent_median"] > 0
+    assert r["killed"] == 0 and r["agent_exit_codes"] == [0, 0]
+    assert [p for p in r["pids"] if _alive(p)] == []
+
+
+def test_floor_refuses_an_unknown_language():
+    with pytest.raises(ValueError, match="language: got 'go'; allowed: python, rust"):
+        run_floor(2, 30, "peer", language="go")
