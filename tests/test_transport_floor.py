@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -44,6 +45,9 @@ def test_floor_of_two_agents_in_peer_mode():
 
 
 @pytest.mark.timeout(1800)  # the first cargo build of the Rust echo agent: about 4 min
+@pytest.mark.skipif(  # as the Docker tests without an engine; .ci/run requires cargo
+    shutil.which("cargo") is None, reason="no cargo on PATH: the Rust echo agent cannot be built"
+)
 def test_floor_of_two_rust_agents_in_client_mode():
     """The Rust echo agent (bench/floor_rs) speaks the Python plant's protocol on Zenoh's own
     crate: every command in, every agent gone on the plant's summary."""
