@@ -12,7 +12,8 @@
 #
 # Configuration is by environment (or an .env file beside this one); see README "Docker".
 # Every process connects to the router (multicast scouting is off everywhere): point
-# SWARM_CONNECT at a router on another host to spread a swarm over several machines.
+# SWARM_CONNECT at a router on another host, with SWARM_ZENOH_MODE=client, to spread a swarm
+# over several machines.
 
 x-swarm: &swarm
   image: ${SWARM_IMAGE:-swarm:latest}
@@ -28,6 +29,10 @@ x-swarm: &swarm
     SWARM_SCENARIO: ${SWARM_SCENARIO:-paper}
     SWARM_REALTIME: ${SWARM_REALTIME:-0}
     SWARM_SPEED: ${SWARM_SPEED:-1}
+    # peer (default): direct links between the containers of this project's network.
+    # client: everything through the router; for the containers of another host, whose
+    # network the others cannot reach (README "Docker Compose", many hosts).
+    SWARM_ZENOH_MODE: ${SWARM_ZENOH_MODE:-peer}
 
 services:
   router:

@@ -58,6 +58,7 @@ SILENT_S = 1.0
 # is all the figure shows. Every agent kept its own before: 0.3-8 MB each after the run (the
 # plain network runs to tolerance), 44 of a 50-UAV recording's 52 MB.
 TRACE_UAV = 1
+JOIN_NOTE_S = 10.0  # while no plant answers the join, say so this often
 
 
 class JoinFailed(RuntimeError):
@@ -72,9 +73,18 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
         pid=os.getpid(),
     )  # fmt: skip
     payload = msg.encode(req)
-    t_end = time.monotonic() + timeout_s
+    t0 = time.monotonic()
+    t_end, next_note = t0 + timeout_s, t0 + JOIN_NOTE_S
     drops = msg.DropCounter()
-    while time.monotonic() < t_end:
+    while (now := time.monotonic()) < t_end:
+        if now >= next_note:  # silence would look like a hang
+            next_note += JOIN_NOTE_S
+            log.warning(
+                "no plant has answered on %s yet (%.0f of %.0f s): is it started with --run-id "
+                "%s, and can it reach this process? (agents on a host whose network the others "
+                "cannot reach need --mode client)",
+                keys.join_key(run_id), now - t0, timeout_s, run_id,
+            )  # fmt: skip
         for raw in bus.query(keys.join_key(run_id), payload, timeout_s=1.0):
             reply = msg.try_decode(msg.JoinReply, raw, drops, run_id=run_id, log=log)
             if reply is None:

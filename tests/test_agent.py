@@ -356,3 +356,31 @@ def test_our_uav_id_flown_by_another_agent_is_not_ours():
     a.asked_at -= 5.0
     a._check_membership()
     assert joins == [1] and a.uav_id == 3
+
+
+def test_an_agent_waiting_for_the_plant_says_so_and_then_fails(monkeypatch, caplog):
+    """No plant answers the join: the agent says so every JOIN_NOTE_S, naming the run and the
+    usual causes, then fails with the key it asked (never a silent wait)."""
+    from agents import agent as agent_mod
+
+    class NoPlant:
+        def __init__(self) -> None:
+            self.asked: list[str] = []
+
+        def query(self, key, payload, timeout_s):
+            self.asked.append(key)
+            return []
+
+    monkeypatch.setattr(agent_mod, "JOIN_NOTE_S", 0.3)
+    bus = NoPlant()
+    with (
+        caplog.at_level("WARNING", logger="swarm.agent"),
+        pytest.raises(
+            agent_mod.JoinFailed, match=r"no plant answered on swarm/r1/plant/join within 1 s"
+        ),
+    ):
+        agent_mod.join(bus, "r1", "follower", 0, "f", timeout_s=1.0)
+    notes = [r.getMessage() for r in caplog.records if "no plant has answered" in r.getMessage()]
+    assert 2 <= len(notes) <= 4, notes
+    assert "--run-id r1" in notes[0] and "--mode client" in notes[0]
+    assert set(bus.asked) == {"swarm/r1/plant/join"}

@@ -369,3 +369,72 @@ def test_scaling_and_crash_restart(project):
     finally:
         p.down()
     assert p.leftovers() == {"containers": [], "networks": [], "volumes": []}
+
+
+def _host_address() -> str:
+    """The Docker host's IPv4 address on the default bridge (docker0's): containers of every
+    network reach the host there."""
+    opts = inspect_network("bridge")["Options"]
+    dev = opts.get("com.docker.network.bridge.name", "docker0")
+    out = run(["ip", "-4", "-o", "addr", "show", "dev", dev]).stdout.split()
+    assert "inet" in out, f"{dev} has no IPv4 address: {out}"
+    return out[out.index("inet") + 1].split("/")[0]
+
+
+def inspect_network(name: str) -> dict:
+    return json.loads(run(["docker", "network", "inspect", name]).stdout)[0]
+
+
+def networks_of(container: str) -> set[str]:
+    return set(inspect(container)["NetworkSettings"]["Networks"])
+
+
+def test_two_hosts_one_swarm(project):
+    """README "Docker Compose", many hosts: host A runs router, recorder, plant and leader with
+    the router published; host B, another compose project on a network of its own, runs only
+    followers (`--no-deps`, Zenoh clients) pointed at host A's published router by address.
+    B's containers share no network with A's: the run crosses a routed hop (B's bridge, the
+    Docker host, A's port mapping), as between two machines."""
+    # Host A's router published on the Docker host's address on the default bridge, an
+    # ephemeral port: an address B's containers reach through their own gateway.
+    host_a = _host_address()
+    a = project(SWARM_MIN_AGENTS="3", SWARM_ROUTER_PUBLISH=f"{host_a}:")
+    b = None
+    try:
+        a.compose("up", "-d", "--no-build", "router", "recorder", "plant", "leader", timeout=600)
+        assert a.containers("follower") == [], "host A runs no follower"
+        router_ep = published(a, "router", 7447)
+        assert router_ep.startswith(f"{host_a}:"), router_ep
+        # Zenoh clients: host A's processes cannot reach host B's network, so B's agents talk
+        # through the router (as peers they wait for the plant in vain: tried).
+        b = project(
+            SWARM_CONNECT=f"tcp/{router_ep}", SWARM_RUN_ID=a.name, SWARM_ZENOH_MODE="client"
+        )
+        b.compose("up", "-d", "--no-build", "--no-deps", "--scale", "follower=2", "follower",
+                  timeout=300)  # fmt: skip
+        followers = b.containers("follower")
+        assert len(followers) == 2 and b.containers("router") == [] and b.containers("plant") == []
+        nets_a = networks_of(a.containers("router")[0])
+        for c in followers:
+            assert not networks_of(c) & nets_a, "host B shares no network with host A"
+
+        plant = a.containers("plant")[0]
+        code = wait_exit(plant, timeout=900)
+        logs = a.logs("plant")
+        host_b = b.logs("follower")[-3000:]
+        assert code == 0, f"the plant exited {code}:\n{logs[-3000:]}\nhost B:\n{host_b}"
+        summary = summary_of(logs)
+        uavs = summary["uavs"]
+        assert sorted(u["id"] for u in uavs) == [1, 2, 3], summary["joins"]
+        rms = {u["id"]: u["rms_error_second_half_m"] for u in uavs}
+        assert all(v < CONVERGED_M for v in rms.values()), f"second-half RMS per UAV: {rms}"
+        for c in followers:  # host B's agents end with the run, as host A's leader
+            assert wait_exit(c, timeout=60) == 0, b.logs("follower")[-3000:]
+        a.compose("stop", "--timeout", "20", "recorder")
+        check_recording(a, n_uavs=3)  # host A's recorder saw host B's UAVs
+    finally:
+        for p in (b, a):
+            if p is not None:
+                p.down()
+    assert a.leftovers() == {"containers": [], "networks": [], "volumes": []}
+    assert b is not None and b.leftovers() == {"containers": [], "networks": [], "volumes": []}
