@@ -72,7 +72,7 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
         role=pb.ROLE_LEADER if role == "leader" else pb.ROLE_FOLLOWER, agent_name=name,
         pid=os.getpid(),
     )  # fmt: skip
-    payload = msg.encode(req)
+    payload, key = msg.encode(req), keys.join_key(run_id)
     t0 = time.monotonic()
     t_end, next_note = t0 + timeout_s, t0 + JOIN_NOTE_S
     drops = msg.DropCounter()
@@ -83,9 +83,9 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
                 "no plant has answered on %s yet (%.0f of %.0f s): is it started with --run-id "
                 "%s, and can it reach this process? (agents on a host whose network the others "
                 "cannot reach need --mode client)",
-                keys.join_key(run_id), now - t0, timeout_s, run_id,
+                key, now - t0, timeout_s, run_id,
             )  # fmt: skip
-        for raw in bus.query(keys.join_key(run_id), payload, timeout_s=1.0):
+        for raw in bus.query(key, payload, timeout_s=1.0):
             reply = msg.try_decode(msg.JoinReply, raw, drops, run_id=run_id, log=log)
             if reply is None:
                 continue
@@ -95,7 +95,7 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
                 raise JoinFailed(f"the plant refused the join: {reply.reason}")
             return reply
         time.sleep(0.2)
-    raise JoinFailed(f"no plant answered on {keys.join_key(run_id)} within {timeout_s:g} s")
+    raise JoinFailed(f"no plant answered on {key} within {timeout_s:g} s")
 
 
 class Agent:
