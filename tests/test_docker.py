@@ -79,8 +79,9 @@ def run(cmd: list[str], *, env=None, timeout: float = 300, check: bool = True):
     return out
 
 
-def inspect(container: str) -> dict:
-    return json.loads(run(["docker", "inspect", container]).stdout)[0]
+def inspect(name: str, kind: str = "container") -> dict:
+    """``docker inspect`` of one container (or, with ``kind``, network, image, volume)."""
+    return json.loads(run(["docker", "inspect", "--type", kind, name]).stdout)[0]
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +95,7 @@ def image() -> str:
 
 
 def test_image_builds_from_the_local_base(image):
-    img, base = inspect(image), inspect(BASE_IMAGE)
+    img, base = inspect(image, kind="image"), inspect(BASE_IMAGE, kind="image")
     # The image's bottom layer is the debootstrapped base's.
     assert img["RootFS"]["Layers"][0] == base["RootFS"]["Layers"][0]
     assert img["Config"]["User"] == "1000:1000", "the image runs as a non-root user"
@@ -374,15 +375,11 @@ def test_scaling_and_crash_restart(project):
 def _host_address() -> str:
     """The Docker host's IPv4 address on the default bridge (docker0's): containers of every
     network reach the host there."""
-    opts = inspect_network("bridge")["Options"]
+    opts = inspect("bridge", kind="network")["Options"]
     dev = opts.get("com.docker.network.bridge.name", "docker0")
     out = run(["ip", "-4", "-o", "addr", "show", "dev", dev]).stdout.split()
     assert "inet" in out, f"{dev} has no IPv4 address: {out}"
     return out[out.index("inet") + 1].split("/")[0]
-
-
-def inspect_network(name: str) -> dict:
-    return json.loads(run(["docker", "network", "inspect", name]).stdout)[0]
 
 
 def networks_of(container: str) -> set[str]:
