@@ -2,7 +2,7 @@
 
 Per measurement of tick k: the reference (the mission trajectory when it has no predecessor,
 else the predecessor's broadcast of tick k - D from the buffer, dead-reckoned if missing),
-one :class:`swarm.controller.Controller` step, then the command (for the plant, with the plan,
+one :class:`swarm.control.controller.Controller` step, then the command (for the plant, with the plan,
 the policy and the tick's telemetry) and the state (for the follower) are published, in that
 order.
 
@@ -34,17 +34,16 @@ from typing import Any
 import numpy as np
 
 from swarm import config as cfg
-from swarm import keys
-from swarm import messages as msg
-from swarm.controller import Controller
-from swarm.cpu_latency import cpu_latency_request
-from swarm.faults import injector_from_args, parse_rules
-from swarm.pdnn import solve_with_trajectory
-from swarm.pilot import Pilot
-from swarm.proto import swarm_pb2 as pb
-from swarm.sim import network_trace
-from swarm.trajectories import trajectory_of
-from swarm.transport import Bus, TransportError, drain
+from swarm.control.controller import Controller, network_trace
+from swarm.control.pilot import Pilot
+from swarm.faults.injector import injector_from_args, parse_rules
+from swarm.model.reference import trajectory_of
+from swarm.qp.primal_dual import solve_with_trajectory
+from swarm.runtime.cpu_latency import cpu_latency_request
+from swarm.wire import keys
+from swarm.wire import messages as msg
+from swarm.wire.proto import swarm_pb2 as pb
+from swarm.wire.transport import Bus, TransportError, drain
 
 log = logging.getLogger("swarm.agent")
 

@@ -1,4 +1,4 @@
-"""Far starts: the MPC alone against the MPC with the approach law (swarm.approach).
+"""Far starts: the MPC alone against the MPC with the approach law (swarm.control.approach).
 
     python bench/approach.py [--starts 200] [--min-m 20] [--max-m 300] [--seed 7] [--json PATH]
 
@@ -19,9 +19,9 @@ import math
 import numpy as np
 
 from swarm import config as cfg
-from swarm.controller import Controller
-from swarm.model import rk4_step
-from swarm.trajectories import trajectory_of
+from swarm.control.controller import Controller
+from swarm.model.reference import trajectory_of
+from swarm.model.unicycle import rk4_step
 
 TICKS = 400  # 200 s at dt = 0.5 s
 

@@ -1,10 +1,10 @@
-"""Controller step breakdown (issue 2): the compiled pre-step, the solve, the post-step, the step.
+"""Controller step breakdown: the compiled pre-step, the solve, the post-step, the step.
 
     python bench/controller.py [--json PATH]
 
 The paper-disturbed closed loop in process (3 UAVs, 200 s). Each controller step
-(:meth:`swarm.controller.Controller.step`) is two compiled calls around the solve
-(:mod:`swarm.step_kernels`): the pre-step (observer eq 27-28, error eq 2, the QP build of eq
+(:meth:`swarm.control.controller.Controller.step`) is two compiled calls around the solve
+(:mod:`swarm.control.kernels`): the pre-step (observer eq 27-28, error eq 2, the QP build of eq
 12-18 into the solver's workspace) and the post-step (eq 19, 6, saturation, the plan and the
 policy roll-outs); each is timed with perf_counter_ns, and the whole step as the controller
 reports it (with the timers' own cost).
@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from swarm import config, sim
-from swarm import controller as controller_module
+from swarm.control import controller as controller_module
 
 
 def _timed(fn, sink: list[int]):

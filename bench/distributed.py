@@ -1,4 +1,4 @@
-"""Distributed benchmark (issue 3): lockstep tick round trip, `swarm up` vs `swarm sim`, RSS.
+"""Distributed benchmark: lockstep tick round trip, `swarm up` vs `swarm sim`, RSS.
 
     python bench/distributed.py [--sizes 1 3 10 30 50] [--json bench-distributed.json]
 
@@ -12,7 +12,7 @@ wall-clock tick times. /proc is read at those ticks only, so as not to load the 
 Right after each N, the transport floor of that N (bench/transport_floor.py: the same
 processes and messages, agents that compute nothing), and the ratio of the two ticks.
 Each N runs twice by default (``--cpu-latency both``): as is, then with this process holding a
-CPU wake-up latency request of 0 us (``swarm.cpu_latency``, what ``--cpu-latency-us 0`` does in
+CPU wake-up latency request of 0 us (``swarm.runtime.cpu_latency``, what ``--cpu-latency-us 0`` does in
 the swarm): the idle cores poll instead of halting, and each thread wakes warm.
 With ``--repeats R`` every N and setting runs R times, interleaved, and a second table gives
 the median and the range of the R tick p50s (one run's p50 moves by 10-20 % on this machine).
@@ -30,9 +30,9 @@ import sys
 import time
 from pathlib import Path
 
-from swarm.cpu_latency import cpu_latency_request
-from swarm.launcher import free_port
-from swarm.launcher import swarm_cmd as swarm
+from swarm.processes.launcher import free_port
+from swarm.processes.launcher import swarm_cmd as swarm
+from swarm.runtime.cpu_latency import cpu_latency_request
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_DT_S = 0.5  # the paper scenario's tick

@@ -1,4 +1,4 @@
-"""Reliability figures in process (issue 6): each fault of the README's table on `swarm sim`.
+"""Reliability figures in process: each fault of the README's table on `swarm sim`.
 
     python bench/faults.py [--seeds 5] [--json bench-faults.json] [--only command]
                            [--compare-plan]
@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from swarm import config, sim, simnet
-from swarm.faults import parse_rules
+from swarm import config, sim
+from swarm.faults.injector import parse_rules
+from swarm.sim import faulted as simnet
 
 FAULTS = [
     ("drop:state:p=0.3", None),
@@ -58,7 +59,7 @@ def main() -> int:
     logging.disable(logging.WARNING)  # safe-mode notices, once per UAV and run
     sc = config.load("paper-disturbed")
     base = sim.run(sc)
-    base_rms = np.array([u.rms_error_second_half_m for u in base.summary.uavs])
+    base_rms = np.array([u.rms_error_second_half_m for u in base.metrics.uavs])
     rows = []
     variants = [True, False] if a.compare_plan else [True]
     for (rule, end_s), policy in itertools.product(FAULTS, variants):
@@ -68,7 +69,7 @@ def main() -> int:
             simnet.run(sc, rules=parse_rules([f"{rule},seed={s}"]), policy=policy)
             for s in range(a.seeds)
         ]
-        rms = np.array([[u.rms_error_second_half_m for u in r.summary.uavs] for r in runs])
+        rms = np.array([[u.rms_error_second_half_m for u in r.metrics.uavs] for r in runs])
         row = {
             "fault": rule if policy else f"{rule} (plan alone)",
             "policy": policy,
@@ -76,7 +77,7 @@ def main() -> int:
             "rms_worst_m": rms.max(axis=0).tolist(),
             "ratio_worst": (rms.max(axis=0) / base_rms).tolist(),
             "ratio_median": (np.median(rms, axis=0) / base_rms).tolist(),
-            "min_separation_m": min(r.summary.min_separation_m for r in runs),
+            "min_separation_m": min(r.metrics.min_separation_m for r in runs),
             "injected_median": {
                 k: int(np.median([r.faults.totals()[k] for r in runs]))
                 for k in runs[0].faults.totals()

@@ -4,7 +4,7 @@
 
 For each of the messages a tick moves (Measurement, Command with policy and telemetry,
 AgentState, PlantState of 50 UAVs): microseconds per call of ``encode`` (unchecked, as the hot
-paths send), protobuf's parse alone, the field checks of :mod:`swarm.message_checks`: the
+paths send), protobuf's parse alone, the field checks of :mod:`swarm.wire.checks`: the
 generated yes/no check every decode runs (``all_valid``), the check that names the field
 (``first_problem``, run when that says no) and the same checks by walking ``ListFields()`` and
 the descriptors on every message (the first implementation, kept here as the reference), and
@@ -27,10 +27,10 @@ from pathlib import Path
 
 from google.protobuf.descriptor import FieldDescriptor
 
-from swarm import messages as msg
-from swarm.cpu_latency import cpu_latency_request
-from swarm.message_checks import all_valid, first_problem
-from swarm.message_examples import example
+from swarm.runtime.cpu_latency import cpu_latency_request
+from swarm.wire import messages as msg
+from swarm.wire.checks import all_valid, first_problem
+from swarm.wire.examples import example
 
 _FLOATS = frozenset({FieldDescriptor.CPPTYPE_DOUBLE, FieldDescriptor.CPPTYPE_FLOAT})
 

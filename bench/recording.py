@@ -1,4 +1,4 @@
-"""Recording benchmark (issue 4): overhead of recording, replay of a large recording.
+"""Recording benchmark: overhead of recording, replay of a large recording.
 
     python bench/recording.py [--pairs 3] [--json bench-recording.json]
 
@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from swarm.launcher import swarm_cmd as swarm
+from swarm.processes.launcher import swarm_cmd as swarm
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -69,8 +69,8 @@ def main() -> int:
         out["overhead_ratio_plant"], out["overhead_ratio_whole"] = plant_ratio, whole_ratio
 
         from swarm import config, sim
-        from swarm.replay import replay
-        from swarm.sim_outputs import write_mcap
+        from swarm.recording.outputs import write_mcap
+        from swarm.viz.replay import replay
 
         sc = config.load("paper", ["fleet.count=50", "scenario.dt_s=0.1", "solver.trace_tick=-1"])
         t = time.perf_counter()

@@ -1,12 +1,12 @@
-"""QP solver benchmark: dnn (SPEC §6b) vs pdnn (SPEC §6) vs daqp vs OSQP, one run.
+"""QP solver benchmark: dnn (maths §6b) vs pdnn (maths §6) vs daqp vs OSQP, one run.
 
     python bench/solver.py [--scenario paper] [--json PATH] [--hard 300] [--random 200]
 
 Sections, every backend timed on the same QP in the same loop (order rotated per QP):
-  1. paper  — the scenario's QPs (swarm.sim.collect_qps) in closed-loop order, one solver
+  1. paper  — the scenario's QPs (swarm.sim.inprocess.collect_qps) in closed-loop order, one solver
               object per UAV, update(P, q, h) + solve(y0 = shifted multipliers) per tick,
               exactly as the controller calls it (warm start);
-  2. hard   — MPC-structured QPs (swarm.qp.mpc_qp) with tight bounds and large tracking
+  2. hard   — MPC-structured QPs (swarm.qp.problem.mpc_qp) with tight bounds and large tracking
               errors (many active rows), cold start (warm state reset) per QP;
   3. random — dense random strictly convex QPs of several sizes, cold start.
 Backends: "dnn", "pdnn" (with polish), "daqp" = daqp.Model update + solve, "daqp1" =
@@ -16,7 +16,7 @@ inside the timing; "exact" = our certified daqp adapter; "osqp" (eps 1e-9, polis
 Time is perf_counter_ns around the update + solve calls (setup excluded unless the QP's G
 changes); one untimed warm-up pass first, then --repeat passes, per-QP minimum (the
 passes do identical work, the minimum removes preemption by other processes). Objective
-gap |J − J_daqp| / (1 + |J_daqp|); residual = swarm.qp.kkt_residual (original coords).
+gap |J − J_daqp| / (1 + |J_daqp|); residual = swarm.qp.problem.kkt_residual (original coords).
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from swarm.qp import kkt_residual, mpc_qp, random_qp
-from swarm.solvers import make_solver
+from swarm.qp.problem import kkt_residual, mpc_qp, random_qp
+from swarm.qp.solvers import make_solver
 
 BACKENDS = ("dnn", "pdnn", "daqp", "daqp1", "exact", "osqp")
 
@@ -124,9 +124,9 @@ def _unpack_raw(out, n: int, m: int):
 
 
 def _shift(y: np.ndarray, n_c: int) -> np.ndarray:
-    """The controller's warm start (swarm.mpc.shift_row_multipliers) if available."""
+    """The controller's warm start (swarm.control.mpc.shift_row_multipliers) if available."""
     try:
-        from swarm.mpc import shift_row_multipliers
+        from swarm.control.mpc import shift_row_multipliers
     except ImportError:
         return y
     return shift_row_multipliers(y, n_c)
@@ -266,9 +266,9 @@ def print_table(title: str, stats: dict) -> None:
 def paper_qps(scenario: str) -> tuple[list[tuple] | None, int, str]:
     """The scenario's QPs in closed-loop order and the number of UAV streams."""
     try:
-        from swarm.sim import collect_qps
+        from swarm.sim.inprocess import collect_qps
     except ImportError as exc:
-        return None, 1, f"swarm.sim.collect_qps is not available ({exc}); section skipped"
+        return None, 1, f"swarm.sim.inprocess.collect_qps is not available ({exc}); section skipped"
     try:
         from swarm import config
 

@@ -5,10 +5,10 @@
 
 How much of bench/distributed.py's lockstep tick is Zenoh-Python and the process layout, and how
 much the swarm's own work (protobuf, controller, integrator)? A router, a plant and N agents run
-exactly the swarm's message pattern on the same ``swarm.transport.Bus`` (Zenoh config, QoS,
+exactly the swarm's message pattern on the same ``swarm.wire.transport.Bus`` (Zenoh config, QoS,
 declared publishers, the agents' threading: each measurement answered on its subscriber's
 thread, the predecessor's states polled then; the CLI's Zenoh runtime)
-and ``swarm.keys``, and echo: per tick the plant puts N measurements (80 B) in UAV order; agent
+and ``swarm.wire.keys``, and echo: per tick the plant puts N measurements (80 B) in UAV order; agent
 u answers its measurement with a command (790 B, a real Command with policy and telemetry) and
 then a state (90 B), which agent u+1 reads and drops; the plant waits for the N commands (2 s
 deadline, else a miss, as plant/plant.py) and puts one plant state (60 B per UAV). Payloads are
@@ -24,7 +24,7 @@ machine the cores are not all ours). ``--role plant|agent``: the children (the p
 with the same echo agent written in Rust on Zenoh's own crate (``bench/floor_rs``, built here by
 ``cargo build --release`` on first use, about 4 min; it needs cargo). The plant and the router
 stay as they are: the difference is what an agent process written in Rust would save in
-transport alone (issue #3's N = 50 target), measured in one run.
+transport alone (the N = 50 target of docs/performance.md), measured in one run.
 """
 
 from __future__ import annotations
@@ -44,11 +44,11 @@ import threading
 import time
 from pathlib import Path
 
-from swarm import keys
 from swarm.cli import ZENOH_RUNTIMES
-from swarm.launcher import free_port
-from swarm.launcher import swarm_cmd as swarm
-from swarm.transport import Bus, drain
+from swarm.processes.launcher import free_port
+from swarm.processes.launcher import swarm_cmd as swarm
+from swarm.wire import keys
+from swarm.wire.transport import Bus, drain
 
 ROOT = Path(__file__).resolve().parents[1]
 TICK = struct.Struct("<q")  # the first 8 bytes of every payload

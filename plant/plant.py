@@ -1,9 +1,9 @@
-"""``swarm plant``: owns the true states, the disturbances and the clock (DESIGN.md).
+"""``swarm plant``: owns the true states, the disturbances and the clock (docs/design.md).
 
 Per tick k: publish every UAV's measurement, collect the commands for k (lockstep: until all
 live agents answered or the deadline passed, then fly the UAV's policy or plan on its true
-pose (``swarm.command_hold``) and count a miss; real time: until the tick's wall-clock end),
-integrate (``swarm.world``), publish the truth.
+pose (``swarm.control.command_hold``) and count a miss; real time: until the tick's wall-clock end),
+integrate (``swarm.model.world``), publish the truth.
 Agents join through a queryable and are watched through liveliness tokens.
 """
 
@@ -22,18 +22,18 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from swarm.plant.membership import Chain, JoinRefused
 
-from plant.membership import Chain, JoinRefused
 from swarm import config as cfg
-from swarm import keys
-from swarm import messages as msg
-from swarm.command_hold import CommandHold, in_envelope
-from swarm.cpu_latency import cpu_latency_request
-from swarm.faults import injector_from_args, safe_mode_settings
-from swarm.metrics import RunSummary, min_separation, uav_metrics
-from swarm.proto import swarm_pb2 as pb
-from swarm.transport import Bus, TransportError, drain
-from swarm.world import World, spawn_pose
+from swarm.control.command_hold import CommandHold, in_envelope, safe_mode_settings
+from swarm.faults.injector import injector_from_args
+from swarm.model.metrics import RunSummary, min_separation, uav_metrics
+from swarm.model.world import World, spawn_pose
+from swarm.runtime.cpu_latency import cpu_latency_request
+from swarm.wire import keys
+from swarm.wire import messages as msg
+from swarm.wire.proto import swarm_pb2 as pb
+from swarm.wire.transport import Bus, TransportError, drain
 
 log = logging.getLogger("swarm.plant")
 
@@ -54,7 +54,7 @@ class UavLog:
 
 
 class Plant:
-    """The plant's state machine; I/O goes through ``bus`` (a :class:`swarm.transport.Bus`)."""
+    """The plant's state machine; I/O goes through ``bus`` (a :class:`swarm.wire.transport.Bus`)."""
 
     def __init__(
         self,
@@ -103,7 +103,7 @@ class Plant:
         self.agent_names: dict[int, str] = {}  # uav id -> the name of the agent flying it
         self.joined_at: dict[int, float] = {}
         _, loiter_mps = safe_mode_settings(sc)
-        # A missing command: the UAV's policy on its true pose, else its plan (swarm.command_hold).
+        # A missing command: the UAV's policy on its true pose, else its plan (swarm.control.command_hold).
         self.hold = CommandHold(
             self.dt, command_timeout_s, loiter_mps, sc.vehicle, (sc.mpc.du_min, sc.mpc.du_max)
         )

@@ -14,8 +14,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from swarm.config import ConfigError
-from swarm.cpu_latency import MAX_US
+from swarm import __version__
+from swarm.config.scenario import ConfigError
+from swarm.runtime.cpu_latency import MAX_US
 
 EXIT_USAGE = 2
 
@@ -165,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="swarm",
         description="Leader-follower UAV chain under MPC solved by a dynamic neural network.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("sim", help="run a scenario in process (no network)")
@@ -339,30 +341,20 @@ def _write_json(path: Path | None, data: dict) -> None:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from swarm import config, sim
-    from swarm.metrics import format_table
-    from swarm.progress import Progress
+    from swarm import api, config
+    from swarm.faults.injector import parse_rules
+    from swarm.model.metrics import format_table
 
     sc = config.load(args.scenario, args.overrides)
-    from swarm.faults import parse_rules, rules_of_scenario
-
     rules = parse_rules(args.faults)  # the grammar is checked before anything runs
-    faulted = bool(rules or rules_of_scenario(sc)[0])
-    with Progress(sc.ticks, enabled=not args.quiet) as bar:
-        if faulted:
-            from swarm import simnet
-
-            res = simnet.run(sc, args.solver, rules=rules, progress=bar.update)
-        else:
-            res = sim.run(sc, args.solver, progress=bar.update)
-    print(format_table(res.summary))
-    summary = res.summary.to_dict()
+    # swarm.simulate's own dispatch (faulted or not); main() settled the kernels
+    res = api.dispatch(sc, args.solver, rules, progress=not args.quiet)
+    print(format_table(res.metrics))
     if res.faults is not None:
         print(res.faults.format())
-        summary["faults"] = res.faults.to_dict()
-    _write_json(args.json, summary)
+    _write_json(args.json, res.summary())  # the same dict as swarm.simulate(...).summary()
     if not args.no_record:
-        from swarm.sim_outputs import write_outputs
+        from swarm.recording.outputs import write_outputs
 
         for path in write_outputs(res, args.out):
             print(f"wrote {path}")
@@ -370,13 +362,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_kernels(args: argparse.Namespace) -> int:
-    from swarm import jit
+    from swarm.runtime import jit
 
     path = jit.module_path()
-    if args.action == "build":
-        print(jit.build_in_subprocess())
+    if args.action == "build":  # always builds: a remembered failure is retried
+        try:
+            print(jit.build_in_subprocess())
+        except jit.KernelError as exc:
+            print(f"swarm: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
         return 0
     built = "built" if path.exists() else "not built"
+    failed = None if path.exists() else jit.failed_build()
+    if failed is not None:
+        built += f"; its last build failed: {failed}; retry with `swarm kernels build`"
     print(f"SWARM_KERNELS={jit.mode()}; module {path} ({built})")
     try:
         runs = jit.active_mode()
@@ -389,14 +388,14 @@ def cmd_kernels(args: argparse.Namespace) -> int:
 COMMANDS = {
     "sim": cmd_sim,
     "kernels": cmd_kernels,
-    "up": "swarm.launcher:main",
-    "plant": "plant.plant:main",
-    "agent": "agents.agent:main",
-    "router": "swarm.router:main",
-    "record": "swarm.recorder:main",
-    "replay": "swarm.replay:main",
-    "report": "swarm.report:main",
-    "recover": "swarm.recording_cli:recover_main",
+    "up": "swarm.processes.launcher:main",
+    "plant": "swarm.plant.plant:main",
+    "agent": "swarm.agents.agent:main",
+    "router": "swarm.processes.router:main",
+    "record": "swarm.processes.recorder:main",
+    "replay": "swarm.viz.replay:main",
+    "report": "swarm.viz.report:main",
+    "recover": "swarm.recording.recover:recover_main",
 }
 
 
@@ -450,15 +449,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in ZENOH_RUNTIMES:
         os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIMES[args.command])
     handler = COMMANDS[args.command]
-    from swarm import jit
+    from swarm.runtime import jit
 
     try:
         jit.mode()  # SWARM_KERNELS validated
         if args.command in ("sim", "up"):  # before any kernel is imported, here or in a child
             jit.ensure_built()
-    except jit.KernelError as exc:
+    except jit.KernelError as exc:  # one line, the cause named: never a traceback
         print(f"swarm: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # during a build: the build process is gone, nothing remembered
+        return 130
     if isinstance(handler, str):
         import importlib
 

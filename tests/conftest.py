@@ -11,14 +11,14 @@ from pathlib import Path
 
 import pytest
 
-from swarm import jit
+from swarm.runtime import jit
 
 # Before any kernel is imported: the suite and every process it starts run the kernels compiled
 # ahead of time, as `swarm up` makes them (built once into SWARM_KERNELS_DIR, ~30 s). Run the
 # suite with SWARM_KERNELS=jit to test numba's JIT everywhere instead.
 jit.ensure_built()
 
-from swarm.launcher import free_port, swarm_cmd  # noqa: E402
+from swarm.processes.launcher import free_port, swarm_cmd  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 STARTED: list[subprocess.Popen] = []

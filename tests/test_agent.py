@@ -7,8 +7,7 @@ import queue
 import threading
 
 import pytest
-
-from agents.agent import Agent
+from swarm.agents.agent import Agent
 
 
 def _bare_agent() -> Agent:
@@ -63,7 +62,7 @@ def test_measurements_and_main_thread_messages_are_handled_one_at_a_time():
 
 
 def test_a_process_flying_several_uavs_fails_if_one_of_them_fails():
-    from agents.agent import run_all
+    from swarm.agents.agent import run_all
 
     class Fake:
         def __init__(self, uav_id, outcome):
@@ -80,7 +79,7 @@ def test_a_process_flying_several_uavs_fails_if_one_of_them_fails():
 
 
 def _topology(tick: int, links: dict[int, int], names: dict[int, str] | None = None) -> bytes:
-    from swarm import messages as msg
+    from swarm.wire import messages as msg
 
     t = msg.new(msg.Topology, "run", tick, tick * 10**8, reason="membership")
     for u, p in links.items():
@@ -92,7 +91,7 @@ def test_a_topology_older_than_the_last_measurement_does_not_relink():
     """Topology (main thread) and measurements (their own thread) are not handled in arrival
     order: a topology of tick k handled after the measurement of tick >= k says nothing the
     measurement did not, and an older chain must not undo a re-link the measurement made."""
-    from swarm import messages as msg
+    from swarm.wire import messages as msg
 
     class Pilot:
         last_tick, pred_id = 40, 3
@@ -160,12 +159,12 @@ class _FakeBus:
         return list(self.answers.get(key, []))
 
     def deliver(self, sample, callback) -> None:
-        from swarm.transport import Bus
+        from swarm.wire.transport import Bus
 
         Bus.deliver(self, sample, callback)  # type: ignore[arg-type]
 
     def subscribe_polled(self, key: str, capacity: int = 64):
-        from swarm.transport import PolledSubscription
+        from swarm.wire.transport import PolledSubscription
 
         bus = self
 
@@ -178,7 +177,7 @@ class _FakeBus:
 
 def _reply(uav_id: int = 2, pred_id: int = 1, tick: int = 0):
     from swarm import config as cfg
-    from swarm import messages as msg
+    from swarm.wire import messages as msg
 
     return msg.new(
         msg.JoinReply, "run", tick, 0, accepted=True, uav_id=uav_id, predecessor_id=pred_id,
@@ -193,7 +192,7 @@ def _follower(pred_id: int = 1, rejoin=None):
 
 
 def _measurement(k: int, pred_id: int = 1) -> bytes:
-    from swarm import messages as msg
+    from swarm.wire import messages as msg
 
     m = msg.new(
         msg.Measurement, "run", k, k * 500_000_000, 2, x_m=-40.0 + 7.85 * k, y_m=0.0,
@@ -203,8 +202,8 @@ def _measurement(k: int, pred_id: int = 1) -> bytes:
 
 
 def _state(k: int, uav: int = 1) -> _Sample:
-    from swarm import keys
-    from swarm import messages as msg
+    from swarm.wire import keys
+    from swarm.wire import messages as msg
 
     s = msg.new(
         msg.AgentState, "run", k, k * 500_000_000, uav, x_m=7.85 * k, y_m=0.0, theta_rad=0.0,
@@ -260,7 +259,7 @@ def test_an_agent_removed_by_the_plant_joins_again_and_flies_the_new_uav():
     """Hung or cut off longer than the plant's departure grace, an agent is removed from the
     chain; it used to idle until the end of the run. A topology without its UAV (newer than
     its join) makes it join again and fly the UAV the plant then assigns."""
-    from swarm import keys
+    from swarm.wire import keys
 
     joins = []
     a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=5, pred_id=4, tick=61))
@@ -289,7 +288,7 @@ def test_a_silent_agent_asks_the_plant_for_its_chain():
     only if its UAV is not in it."""
     import time
 
-    from swarm import keys
+    from swarm.wire import keys
 
     joins = []
     a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=5, pred_id=4, tick=90))
@@ -317,7 +316,7 @@ def test_a_restarted_plant_is_joined_again():
     answers, whatever its tick, and they join it; its ticks then count as new."""
     import time
 
-    from swarm import keys
+    from swarm.wire import keys
 
     joins = []
     a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=2, pred_id=1, tick=0))
@@ -342,7 +341,7 @@ def test_our_uav_id_flown_by_another_agent_is_not_ours():
     id. The chain names each UAV's agent; ours is missing from it, so we join too."""
     import time
 
-    from swarm import keys
+    from swarm.wire import keys
 
     joins = []
     a, bus = _follower(rejoin=lambda: joins.append(1) or _reply(uav_id=3, pred_id=2, tick=0))

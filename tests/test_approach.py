@@ -1,4 +1,4 @@
-"""swarm.approach: far from its reference a UAV flies Kanayama's law, not the MPC.
+"""swarm.control.approach: far from its reference a UAV flies Kanayama's law, not the MPC.
 
 The closed-loop cases are starts that a random search (uniform over 20-300 m and any heading,
 the paper scenario's circle) found to end in the MPC's limit cycle, 26-47 m off after 200 s:
@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 from swarm import config as cfg
-from swarm.approach import approach_command, is_far
-from swarm.controller import Controller
-from swarm.errors import input_at
-from swarm.metrics import uav_metrics
-from swarm.model import rk4_step
-from swarm.qp import QPStatus
-from swarm.trajectories import trajectory_of
+from swarm.control.approach import approach_command, is_far
+from swarm.control.controller import Controller
+from swarm.model.metrics import uav_metrics
+from swarm.model.reference import trajectory_of
+from swarm.model.tracking import input_at
+from swarm.model.unicycle import rk4_step
+from swarm.qp.problem import QPStatus
 
 # (t0 [s], x [m], y [m], theta [rad]): the follower's start against the circle at t0.
 LIMIT_CYCLE_STARTS = [

@@ -1,4 +1,4 @@
-"""`swarm up --chaos`: process faults (issue 6)."""
+"""`swarm up --chaos`: process faults."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import json
 import pytest
 from conftest import start
 
-from swarm.chaos import ChaosAction, parse_chaos
-from swarm.config import ConfigError
+from swarm.config.scenario import ConfigError
+from swarm.faults.chaos import ChaosAction, parse_chaos
 
 pytestmark = pytest.mark.faults
 
@@ -32,7 +32,7 @@ def test_grammar():
 @pytest.mark.zenoh
 def test_scenario_crash_list_strings_and_tables():
     from swarm import config
-    from swarm.chaos import chaos_of_scenario
+    from swarm.faults.chaos import chaos_of_scenario
 
     sc = config.load("paper", ['faults.crash=["kill:3@40+restart:3"]'])
     assert parse_chaos(chaos_of_scenario(sc)) == [ChaosAction("kill", 40.0, 3, None, 3.0)]

@@ -93,7 +93,7 @@ def test_a_malformed_swarm_connect_names_the_variable(monkeypatch):
 
 
 def test_no_router_is_one_line_without_zenohs_source_locations():
-    from swarm.launcher import free_port
+    from swarm.processes.launcher import free_port
 
     ep = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
     out = _swarm("agent", "--role", "leader", "--connect", ep, "--join-timeout", "1")
@@ -164,7 +164,7 @@ def test_swarm_up_picks_the_zenoh_mode_by_process_count(argv, mode):
     import shutil
 
     from swarm.cli import parse_args
-    from swarm.launcher import Launcher
+    from swarm.processes.launcher import Launcher
 
     launcher = Launcher(parse_args(argv))
     try:

@@ -6,8 +6,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from swarm.command_hold import CommandHold, PolicySample, policy_command
-from swarm.message_examples import example
+from swarm.control.command_hold import CommandHold, PolicySample, policy_command
+from swarm.wire.examples import example
 
 DT, TIMEOUT, LOITER = 0.5, 2.0, 5.0
 
@@ -129,8 +129,8 @@ def test_without_the_policy_the_plan_is_flown(hold):
 
 
 def test_a_decoded_commands_policy_is_flown_as_sent():
-    """The plant keeps the decoded Command's policy (swarm.messages.CommandPolicy, lazy)."""
-    from swarm import messages as msg
+    """The plant keeps the decoded Command's policy (swarm.wire.messages.CommandPolicy, lazy)."""
+    from swarm.wire import messages as msg
 
     m = example(msg.Measurement)
     cmd, _ = msg.command_and_state("r", m, 15.0, 0.1, [(15.1, 0.2)], 1, [_sample()])

@@ -3,7 +3,7 @@ import math
 import pytest
 
 from swarm import config
-from swarm.config import ConfigError
+from swarm.config.scenario import ConfigError
 
 SHIPPED = sorted(p.stem for p in config.SCENARIO_DIR.glob("*.toml"))
 

@@ -1,4 +1,4 @@
-"""One UAV's controller: the policy it sends with each command (issue 6)."""
+"""One UAV's controller: the policy it sends with each command."""
 
 import math
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from swarm import config
-from swarm.controller import Controller
-from swarm.errors import discrete_error_model, tracking_error
-from swarm.mpc import first_move_gain, plan_rollout_nb
+from swarm.control.controller import Controller
+from swarm.control.mpc import first_move_gain, plan_rollout_nb
+from swarm.model.tracking import discrete_error_model, tracking_error
 
 OMEGA = 2 * math.pi / 200  # the paper's circle
 V_R = 500 * OMEGA
@@ -121,7 +121,7 @@ def test_a_gap_within_the_plan_keeps_estimating(sc):
 
 @pytest.mark.parametrize("preview", [None, np.array([[7.0, 0.05], [8.0, -0.02]])])
 def test_plan_rolls_the_error_model_forward_by_hand(preview):
-    """The plan's roll-out (swarm.mpc.plan_rollout_nb) against the plan written out by hand:
+    """The plan's roll-out (swarm.control.mpc.plan_rollout_nb) against the plan written out by hand:
     e(k+j) = A e + B u_c (eq 5) at the reference speeds of the tick, u(k+j) = u(k+j-1) + du_j
     (eq 19), the command v_r cos(theta_e) - u_c1, omega_r - u_c2 saturated; the preview's
     speeds, the last held."""
@@ -150,11 +150,11 @@ def test_plan_rolls_the_error_model_forward_by_hand(preview):
 
 @pytest.mark.parametrize("solver", ["dnn", "exact"])
 def test_each_step_is_table_1_written_out(sc, solver):
-    """Four steps of the compiled step (swarm.step_kernels) against the paper's Table 1 in plain
+    """Four steps of the compiled step (swarm.control.kernels) against the paper's Table 1 in plain
     numpy, the QP solved by OSQP: the first step sets the solver up, the third follows a sample
     over which the plant flew another command (held), the fourth saturates v (v_r beyond v_max).
     Eq 2 (error), 27-28 (observer, advanced with the input applied), 19, 6 and 25 (input)."""
-    from swarm.dnn import solve_qp
+    from swarm.qp.solvers import solve_qp
 
     dt = sc.scenario.dt_s
     veh = sc.vehicle

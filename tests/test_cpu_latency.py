@@ -13,7 +13,7 @@ import time
 import pytest
 
 from swarm.cli import parse_args
-from swarm.cpu_latency import DEVICE, MAX_US, check_us, cpu_latency_request, current_us
+from swarm.runtime.cpu_latency import DEVICE, MAX_US, check_us, cpu_latency_request, current_us
 
 
 def _open_fds() -> set[str]:

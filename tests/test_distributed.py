@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from conftest import start, stop
 
-from swarm import config, keys, sim
-from swarm.transport import Bus
+from swarm import config, sim
+from swarm.wire import keys
+from swarm.wire.transport import Bus
 
 pytestmark = pytest.mark.zenoh
 
@@ -57,13 +58,13 @@ def test_lockstep_reproduces_in_process_sim(router, tmp_path):
     assert got["uav_ids"].tolist() == [1, 2, 3]
     assert np.abs(got["pose"] - ref.pose[: ref.scenario.ticks]).max() <= 1e-9
     assert summary["command_misses"] == 0
-    for u, r in zip(summary["uavs"], ref.summary.uavs, strict=True):
+    for u, r in zip(summary["uavs"], ref.metrics.uavs, strict=True):
         assert u["id"] == r.id
         assert u["rms_error_m"] == pytest.approx(r.rms_error_m, rel=1e-9)
         assert u["rms_error_second_half_m"] == pytest.approx(
             r.rms_error_second_half_m, rel=1e-6, abs=1e-12
         )
-    assert summary["min_separation_m"] == pytest.approx(ref.summary.min_separation_m, rel=1e-9)
+    assert summary["min_separation_m"] == pytest.approx(ref.metrics.min_separation_m, rel=1e-9)
 
 
 def test_several_uavs_per_agent_process_reproduce_sim(router, tmp_path):
@@ -132,7 +133,7 @@ def test_join_and_sigkill_mid_run_relinks(router):
         bus.subscribe(keys.topology_key(run_id), lambda k, p: topologies.append(p))
         time.sleep(4.0)  # ~sim 40-60 s: everyone flying
         # The plant answers for its chain (an agent that heard nothing for a while asks).
-        from swarm import messages as msg
+        from swarm.wire import messages as msg
 
         (raw,) = bus.query(keys.topology_key(run_id), b"", timeout_s=2.0)
         asked = msg.decode(msg.Topology, raw, run_id=run_id)

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from swarm.disturbance import Disturbance, DisturbanceSpec
+from swarm.model.disturbance import Disturbance, DisturbanceSpec
 
 
 def test_sinusoid_matches_spec_formula():

@@ -1,4 +1,4 @@
-"""The fast dual network (SPEC §6b, solver "dnn"): accuracy against quadprog and OSQP,
+"""The fast dual network (maths §6b, solver "dnn"): accuracy against quadprog and OSQP,
 planted solutions, honesty of the status, validation, warm start, lifecycle."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import quadprog
 
-from swarm.dnn import DualNetworkSolver, solve_qp
-from swarm.qp import QPStatus, kkt_residual, mpc_qp, random_qp
-from swarm.solvers import make_solver
+from swarm.qp.dual import DualNetworkSolver
+from swarm.qp.problem import QPStatus, kkt_residual, mpc_qp, random_qp
+from swarm.qp.solvers import make_solver, solve_qp
 
 TOL = 1e-6
 
@@ -66,7 +66,7 @@ def test_dnn_matches_quadprog_on_random_qps(family):
 
 
 def test_dnn_matches_osqp_tight_on_mpc_qps():
-    from swarm.exact import solve_osqp
+    from swarm.qp.backends import solve_osqp
 
     rng = np.random.default_rng(7)
     for _ in range(20):
@@ -222,10 +222,10 @@ def test_problems_without_rows_or_bounds():
 
 
 def test_workspace_layout_matches_the_kernel_views():
-    from swarm.solvers import FIELDS, K_INFO, _views, make_workspace
+    from swarm.qp.workspace import FIELDS, K_INFO, make_workspace, views
 
     fw, iw, named = make_workspace(5, 7)
-    kernel = _views(fw, iw, 5, 7)
+    kernel = views(fw, iw, 5, 7)
     assert len(kernel) == len(FIELDS) and [f[0] for f in FIELDS].index("info") == K_INFO
     for (name, _, _), arr in zip(FIELDS, kernel, strict=True):
         assert arr.shape == named[name].shape and np.shares_memory(arr, named[name])

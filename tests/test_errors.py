@@ -2,7 +2,12 @@ import math
 
 import numpy as np
 
-from swarm.errors import discrete_error_model, input_from_speeds, speeds_from_input, tracking_error
+from swarm.model.tracking import (
+    discrete_error_model,
+    input_from_speeds,
+    speeds_from_input,
+    tracking_error,
+)
 
 
 def test_tracking_error_hand_values():

@@ -1,5 +1,5 @@
 """The exact reference backends ("exact" = daqp, "osqp") and the solver-object API
-shared by every backend (make_solver / setup / update / solve, swarm.dnn.solve_qp)."""
+shared by every backend (make_solver / setup / update / solve, swarm.qp.solvers.solve_qp)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,9 @@ import numpy as np
 import pytest
 import quadprog
 
-from swarm.dnn import solve_qp
-from swarm.exact import DaqpSolver, solve_daqp, solve_osqp
-from swarm.qp import QPStatus, kkt_residual, mpc_qp, random_qp
-from swarm.solvers import SOLVER_NAMES, make_solver
+from swarm.qp.backends import DaqpSolver, solve_daqp, solve_osqp
+from swarm.qp.problem import QPStatus, kkt_residual, mpc_qp, random_qp
+from swarm.qp.solvers import SOLVER_NAMES, make_solver, solve_qp
 
 
 def quadprog_ref(P, q, G, h, lb, ub):

@@ -8,7 +8,7 @@ must equal what its injector logged, rule by rule, and be nonzero.
 
 The leader's agent publishes its network trace (~0.3 MB) after the run, then its final counters:
 this also checks that a process's last messages reach the recorder before its session closes
-(swarm.transport.Bus linger_s; without it the last trace and counters of an agent were missing
+(swarm.wire.transport.Bus linger_s; without it the last trace and counters of an agent were missing
 from the recording in ~40 % of loaded runs in peer mode).
 """
 
@@ -23,9 +23,9 @@ import pytest
 from conftest import start, stop
 
 from swarm import faults
-from swarm import messages as msg
-from swarm.launcher import free_port
-from swarm.recording_read import read_messages
+from swarm.processes.launcher import free_port
+from swarm.recording.reader import read_messages
+from swarm.wire import messages as msg
 
 pytestmark = [pytest.mark.faults, pytest.mark.zenoh]
 

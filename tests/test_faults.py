@@ -1,4 +1,4 @@
-"""Fault injection (issue 6): grammar, injector statistics, and closed-loop bounds under loss."""
+"""Fault injection: grammar, injector statistics, and closed-loop bounds under loss."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ import time
 import numpy as np
 import pytest
 
-from swarm import faults, keys
-from swarm import messages as msg
-from swarm.config import ConfigError
-from swarm.message_examples import example
+from swarm import faults
+from swarm.config.scenario import ConfigError
+from swarm.wire import keys
+from swarm.wire import messages as msg
+from swarm.wire.examples import example
 
 pytestmark = pytest.mark.faults
 
@@ -289,7 +290,7 @@ def fault_free():
 
     sc = config.load("paper-disturbed", ["solver.trace_tick=100000"])
     res = sim.run(sc, "exact")
-    return {u.id: u.rms_error_second_half_m for u in res.summary.uavs}
+    return {u.id: u.rms_error_second_half_m for u in res.metrics.uavs}
 
 
 def _fly(endpoint: str, run_id: str, plant_args, agent_args, watch_key: str, on_sample):
@@ -298,7 +299,7 @@ def _fly(endpoint: str, run_id: str, plant_args, agent_args, watch_key: str, on_
     and each agent's (stdout, stderr); asserts that every process exited 0."""
     from conftest import start, stop
 
-    from swarm.transport import Bus
+    from swarm.wire.transport import Bus
 
     with Bus(connect=[endpoint]) as bus:
         bus.subscribe(watch_key, on_sample)
@@ -390,7 +391,7 @@ def test_partition_of_the_leaders_state_enters_and_leaves_safe_mode(router):
     dead = sorted(k for k, m in modes.items() if m == msg.Mode.Value("MODE_DEAD_RECKONING"))
     assert safe and dead
     assert 120 + 3 < safe[0] <= 120 + 3 + 5 and safe[-1] < 140 + 3 + 2, safe
-    # Recovered: back from ~50 m off, by the approach law (swarm.approach) then the MPC.
+    # Recovered: back from ~50 m off, by the approach law (swarm.control.approach) then the MPC.
     back = {msg.Mode.Value("MODE_NORMAL"), msg.Mode.Value("MODE_APPROACH")}
     assert all(modes[k] in back for k in range(150, 400)), "recovered"
     assert all(modes[k] == msg.Mode.Value("MODE_NORMAL") for k in range(200, 400)), "tracking"

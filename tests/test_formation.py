@@ -1,11 +1,11 @@
-"""The time-gap buffer (SPEC §2): which state is the reference, and how a gap is bridged."""
+"""The time-gap buffer (maths §2): which state is the reference, and how a gap is bridged."""
 
 import math
 
 import numpy as np
 
-from swarm.formation import BridgingBuffer, PredecessorBuffer, applied_speeds, hermite_pose
-from swarm.model import unicycle_exact
+from swarm.control.formation import BridgingBuffer, PredecessorBuffer, applied_speeds, hermite_pose
+from swarm.model.unicycle import unicycle_exact
 
 V, W, DT = 15.0, 0.05, 0.5
 
@@ -121,7 +121,7 @@ def test_dead_reckoning_uses_the_disturbance_seen_on_an_earlier_tick():
 
 
 def test_a_full_buffer_keeps_the_newest_ticks_and_drops_the_oldest_in_batches():
-    from swarm.formation import EVICT_BATCH, PredecessorBuffer
+    from swarm.control.formation import EVICT_BATCH, PredecessorBuffer
 
     buf = PredecessorBuffer(3, 0.5, capacity=40)
     sizes = []

@@ -16,8 +16,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm import messages as sm
-from swarm.message_examples import example
+from swarm.wire import messages as sm
+from swarm.wire.examples import example
 
 pytestmark = pytest.mark.faults
 

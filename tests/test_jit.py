@@ -1,4 +1,4 @@
-"""The kernels compiled ahead of time (swarm.jit): same results as numba's JIT, no numba in the
+"""The kernels compiled ahead of time (swarm.runtime.jit): same results as numba's JIT, no numba in the
 process, clear errors for a bad setting. The suite builds the module in conftest."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm import jit
-from swarm.launcher import swarm_cmd
+from swarm.processes.launcher import swarm_cmd
+from swarm.runtime import jit
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -21,7 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # module's must be equal bit for bit (the same LLVM code, no fast-math).
 RUN_ALL = """
 import sys, numpy as np
-from swarm import config, jit, sim
+from swarm import config
+from swarm.runtime import jit
+from swarm import sim
 out = {"mode": np.array(jit.active_mode())}
 for scn in ("paper-disturbed", "figure-eight"):
     for solver in ("dnn", "pdnn", "exact"):
@@ -63,11 +65,14 @@ def test_an_aot_process_never_imports_numba(built):
     # network solve), then a controller flying a UAV integrated by the plant's kernel.
     code = """
 import sys, numpy as np
-import agents.agent, plant.plant
-from swarm import config, jit, pilot, simnet
-from swarm.controller import Controller
-from swarm.model import rk4_step_all
-from swarm.trajectories import trajectory_of
+import swarm.agents.agent, plant.plant
+from swarm import config
+from swarm.runtime import jit
+from swarm.control import pilot
+from swarm.sim import faulted as simnet
+from swarm.control.controller import Controller
+from swarm.model.unicycle import rk4_step_all
+from swarm.model.reference import trajectory_of
 agents.agent.warm_up(None)
 sc = config.load("paper")
 ctrl = Controller(sc)
@@ -84,7 +89,8 @@ def test_an_internal_kernel_called_from_python_under_aot_is_jit_compiled(built):
     # cholesky has no export signature; a test calling it must still get numba's answer.
     code = """
 import numpy as np
-from swarm import jit, qp
+from swarm.runtime import jit
+from swarm.qp import problem as qp
 a = np.array([[4.0, 2.0, 0.4], [2.0, 5.0, 1.0], [0.4, 1.0, 3.0]])
 L = np.zeros((3, 3))
 qp.cholesky(a, L, 3)

@@ -11,8 +11,8 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm import keys
-from swarm.keys import InvalidKeyError, Topic
+from swarm.wire import keys
+from swarm.wire.keys import InvalidKeyError, Topic
 
 run_ids = st.from_regex(r"\A[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}\Z")
 uav_ids = st.integers(1, keys.MAX_UAV_ID)
@@ -183,7 +183,7 @@ def test_mcap_topics() -> None:
 
 
 def test_no_zenoh_import_in_pure_modules() -> None:
-    """swarm.keys and swarm.messages stay importable without zenoh/rerun/mcap."""
+    """swarm.wire.keys and swarm.wire.messages stay importable without zenoh/rerun/mcap."""
     root = Path(keys.__file__).resolve().parent
     for name in ("keys.py", "messages.py"):
         imported: set[str] = set()

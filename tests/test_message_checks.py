@@ -1,4 +1,4 @@
-"""swarm.message_checks: the generated yes/no check (all_valid) agrees with the check that names
+"""swarm.wire.checks: the generated yes/no check (all_valid) agrees with the check that names
 the field (first_problem) on every float and every enum of every message, nested ones too, and
 an overflowing sum of finite floats only takes the slow path."""
 
@@ -11,9 +11,9 @@ from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 from message_paths import leaf_paths, set_path
 
-from swarm import messages as sm
-from swarm.message_checks import _source, all_valid, first_problem
-from swarm.message_examples import example
+from swarm.wire import messages as sm
+from swarm.wire.checks import _source, all_valid, first_problem
+from swarm.wire.examples import example
 
 ALL = sm.MESSAGE_CLASSES
 ids = [c.__name__ for c in ALL]

@@ -18,11 +18,11 @@ from google.protobuf.descriptor import FieldDescriptor
 from google.protobuf.message import Message
 from message_paths import leaf_paths, set_path
 
-from swarm import foxglove_poses as fp
-from swarm import messages as sm
-from swarm.keys import Topic
-from swarm.message_examples import example
-from swarm.proto import swarm_pb2
+from swarm.recording import foxglove as fp
+from swarm.wire import messages as sm
+from swarm.wire.examples import example
+from swarm.wire.keys import Topic
+from swarm.wire.proto import swarm_pb2
 
 ROOT = Path(__file__).resolve().parents[1]
 ALL = sm.MESSAGE_CLASSES
@@ -410,10 +410,10 @@ def test_generated_code_is_in_sync(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHON": sys.executable}
     subprocess.run(["bash", str(ROOT / "tools/gen_proto.sh"), str(tmp_path)], check=True, env=env)
     for name in ("swarm_pb2.py", "swarm_pb2.pyi"):
-        fresh = (tmp_path / "swarm/proto" / name).read_text()
-        committed = (ROOT / "swarm/proto" / name).read_text()
+        fresh = (tmp_path / "swarm/wire/proto" / name).read_text()
+        committed = (ROOT / "swarm/wire/proto" / name).read_text()
         assert _normalise(fresh) == _normalise(committed), (
-            f"swarm/proto/{name} is stale: run tools/gen_proto.sh and commit the result"
+            f"swarm/wire/proto/{name} is stale: run tools/gen_proto.sh and commit the result"
         )
     # Semantic check too: protoc's own descriptor of the .proto equals the imported one.
     fds_path = tmp_path / "swarm.fds"
@@ -424,7 +424,7 @@ def test_generated_code_is_in_sync(tmp_path: Path) -> None:
             "grpc_tools.protoc",
             f"-I{ROOT}",
             f"--descriptor_set_out={fds_path}",
-            str(ROOT / "swarm/proto/swarm.proto"),
+            str(ROOT / "swarm/wire/proto/swarm.proto"),
         ],
         check=True,
     )
@@ -436,13 +436,13 @@ def test_generated_code_is_in_sync(tmp_path: Path) -> None:
     swarm_pb2.DESCRIPTOR.CopyToProto(imported)
     assert len(fds.file) == 1
     assert fds.file[0] == imported
-    assert imported.name == "swarm/proto/swarm.proto" and imported.package == "swarm"
+    assert imported.name == "swarm/wire/proto/swarm.proto" and imported.package == "swarm"
 
 
 def test_gencode_runs_on_the_oldest_allowed_protobuf() -> None:
     """The generated code refuses runtimes older than the protoc that made it, so pyproject's
     lower bound for protobuf must not be below that version (a fresh install must import it)."""
-    text = (ROOT / "swarm/proto/swarm_pb2.py").read_text()
+    text = (ROOT / "swarm/wire/proto/swarm_pb2.py").read_text()
     match = _GENCODE_VERSION.search(text)
     assert match is not None
     gencode = tuple(int(x) for x in match.groups())
@@ -456,7 +456,7 @@ def test_gencode_runs_on_the_oldest_allowed_protobuf() -> None:
 
 
 def test_schema_version_constant_matches_proto_comment() -> None:
-    proto = (ROOT / "swarm/proto/swarm.proto").read_text()
+    proto = (ROOT / "swarm/wire/proto/swarm.proto").read_text()
     assert re.search(r"uint32 schema_version = 1;\s*// current: 2", proto)
     assert sm.SCHEMA_VERSION == 2
 
@@ -476,8 +476,8 @@ def test_peek_header_and_class_of() -> None:
 
 def test_every_solver_status_has_its_wire_twin():
     """Agents and simulated recordings report a QPStatus by its name on the wire."""
-    from swarm.proto import swarm_pb2 as pb
-    from swarm.qp import QPStatus
+    from swarm.qp.problem import QPStatus
+    from swarm.wire.proto import swarm_pb2 as pb
 
     by_name = sm.SOLVER_STATUS_BY_NAME
     for s in QPStatus:
@@ -488,7 +488,7 @@ def test_every_solver_status_has_its_wire_twin():
 def test_a_uav_summary_carries_a_metric_without_samples_as_no_samples() -> None:
     """NaN never goes on the wire (receivers reject it): a UAV gone before the second half has
     its second-half RMS sent as NO_SAMPLES, read back as NaN; every other value as it is."""
-    from swarm.metrics import UavMetrics
+    from swarm.model.metrics import UavMetrics
 
     u = UavMetrics(7, 1.5, float("nan"), 0.25, 0.0, 3.0, 9.0, 12, 2e-5, float("inf"))
     m = sm.new(sm.RunSummary, "r", 1, 1)

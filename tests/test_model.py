@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from swarm.model import apply_limits, rk4_step, unicycle_exact, wrap_angle
+from swarm.model.unicycle import apply_limits, rk4_step, unicycle_exact, wrap_angle
 
 
 @pytest.mark.parametrize("v, w", [(15.7, 0.0314), (10.0, 0.0), (3.0, -0.8), (0.0, 1.2)])

@@ -3,7 +3,7 @@ import math
 import daqp
 import numpy as np
 
-from swarm.mpc import (
+from swarm.control.mpc import (
     MpcProblem,
     MpcWeights,
     augmented_model,
@@ -94,7 +94,7 @@ def test_constraint_rows_have_corrected_signs():
     assert np.allclose(g[4:8, :4], -np.kron(np.tril(np.ones((2, 2))), np.eye(2)))
     assert np.allclose(g[:8, 4], -0.5) and np.allclose(g[:8, 5], 0.0)
     assert np.allclose(g[8:12, :4], np.eye(4)) and np.allclose(g[12:, :4], -np.eye(4))
-    assert np.allclose(g[8:, 5], -0.1) and np.allclose(g[8:, 4], 0.0)  # SPEC: -V2, not +V2
+    assert np.allclose(g[8:, 5], -0.1) and np.allclose(g[8:, 4], 0.0)  # maths §5: -V2, not +V2
 
 
 def test_qp_bounds_and_h_follow_u_prev():
@@ -121,9 +121,9 @@ def test_shift_row_multipliers():
 
 
 def test_qp_build_matches_the_independent_numpy_assembly():
-    # swarm.qp.mpc_qp assembles the same QP densely with numpy (written separately, for the
+    # swarm.qp.problem.mpc_qp assembles the same QP densely with numpy (written separately, for the
     # solver tests): the compiled incremental build must agree with it.
-    from swarm.qp import mpc_qp
+    from swarm.qp.problem import mpc_qp
 
     for seed in range(5):
         P, q, G, h, lb, ub = mpc_qp(np.random.default_rng(seed), v_r=12.0 + seed, omega_r=0.05)

@@ -1,7 +1,7 @@
 import numpy as np
 
-from swarm.errors import discrete_error_model
-from swarm.observer import PAPER_GAIN, DisturbanceObserver, compensation
+from swarm.control.observer import PAPER_GAIN, DisturbanceObserver, compensation
+from swarm.model.tracking import discrete_error_model
 
 
 def test_paper_gain_pole_is_half():
@@ -9,7 +9,7 @@ def test_paper_gain_pole_is_half():
 
 
 def test_estimate_converges_geometrically_on_the_linear_model():
-    # Plant e(k+1) = A e + B u_c + B d with constant d: e_d(k) = 0.5^k e_d(0) (SPEC §7).
+    # Plant e(k+1) = A e + B u_c + B d with constant d: e_d(k) = 0.5^k e_d(0) (maths §7).
     dt, v_r, w_r = 0.5, 15.7, 0.0314
     a, b = discrete_error_model(v_r, w_r, dt)
     obs = DisturbanceObserver(PAPER_GAIN, dt, np.full(2, 10.0))

@@ -1,4 +1,4 @@
-"""The paper's primal-dual network (SPEC §6, solver "pdnn"): accuracy against quadprog,
+"""The paper's primal-dual network (maths §6, solver "pdnn"): accuracy against quadprog,
 planted solutions, the recorded trajectory (paper Fig 9), honesty of the status."""
 
 from __future__ import annotations
@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import quadprog
 
-from swarm.dnn import solve_qp
-from swarm.pdnn import PrimalDualNetworkSolver, solve_pdnn, solve_with_trajectory
-from swarm.qp import QPStatus, kkt_residual, mpc_qp, natural_residual, random_qp
+from swarm.qp.primal_dual import PrimalDualNetworkSolver, solve_pdnn, solve_with_trajectory
+from swarm.qp.problem import QPStatus, kkt_residual, mpc_qp, natural_residual, random_qp
+from swarm.qp.solvers import solve_qp
 
 TOL = 1e-6
 
@@ -53,7 +53,7 @@ def test_pdnn_matches_quadprog_on_random_qps(family):
         assert res.status is QPStatus.SOLVED
         r = kkt_residual(P, q, G, h, lb, ub, res.x, res.y, res.y_lb, res.y_ub)
         assert r <= TOL and res.residual == pytest.approx(r, rel=1e-6, abs=1e-9)
-        # SPEC §6's own form of the certificate, bounds by projection, is small too
+        # maths §6's own form of the certificate, bounds by projection, is small too
         assert natural_residual(P, q, G, h, lb, ub, res.x, res.y) <= 10 * TOL
         assert abs(res.objective - j_ref) <= 1e-6 * (1.0 + abs(j_ref))
         actives.append(int(np.sum(res.y > 0) + np.sum(res.y_lb > 0) + np.sum(res.y_ub > 0)))

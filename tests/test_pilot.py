@@ -1,11 +1,11 @@
-"""One UAV's onboard logic: reference source, staleness, safe mode (issue 6)."""
+"""One UAV's onboard logic: reference source, staleness, safe mode."""
 
 import numpy as np
 import pytest
 
 from swarm import config
-from swarm.model import unicycle_exact
-from swarm.pilot import SAFE_DECEL_MPS2, Mode, Pilot
+from swarm.control.pilot import SAFE_DECEL_MPS2, Mode, Pilot
+from swarm.model.unicycle import unicycle_exact
 
 DT = 0.5
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from swarm.plant.plant import Plant
 
-from plant.plant import Plant
 from swarm import config as cfg
-from swarm import messages as msg
-from swarm.proto import swarm_pb2 as pb
+from swarm.wire import messages as msg
+from swarm.wire.proto import swarm_pb2 as pb
 
 RUN = "spawn"
 

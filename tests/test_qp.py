@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import quadprog
 
-from swarm.qp import (
+from swarm.qp.problem import (
     QPResult,
     QPStatus,
     kkt_residual,
@@ -90,7 +90,7 @@ def test_compiled_residual_matches_numpy():
 
 
 def test_natural_residual_projection_form_hand_values():
-    # SPEC §6 e(ξ) with the bound handled by projection: x* = 0.25 on ub, no rows.
+    # maths §6 e(ξ) with the bound handled by projection: x* = 0.25 on ub, no rows.
     ub = np.array([0.25])
     assert natural_residual(P1, Q1, None, None, None, ub, [0.25], None) == 0.0
     # x = 0: e_x = 0 − clip(0 − (0 − 1), −inf, 0.25) = −0.25
@@ -180,9 +180,9 @@ def test_mpc_qp_structure_matches_spec_5():
     assert P.shape == (12, 12) and G.shape == (40, 12) and h.shape == (40,)
     assert np.allclose(P, P.T)
     w = P[:10, :10]
-    assert 1e3 < np.linalg.cond(w) < 1e6  # SPEC §6: cond(W) ≈ 1e4
+    assert 1e3 < np.linalg.cond(w) < 1e6  # maths §6: cond(W) ≈ 1e4
     assert np.allclose(P[10:, 10:], 10 * np.eye(2)) and np.all(P[:10, 10:] == 0)
-    # Ĩ: block lower triangular of I2 blocks; V1 = 0.5, V2 = 0.1 (SPEC §5 signs)
+    # Ĩ: block lower triangular of I2 blocks; V1 = 0.5, V2 = 0.1 (maths §5 signs)
     assert np.all(G[4, :10] == [1, 0, 1, 0, 1, 0, 0, 0, 0, 0]) and G[4, 10] == -0.5
     assert np.all(G[14, :10] == -G[4, :10]) and G[14, 10] == -0.5
     assert G[23, 3] == 1 and G[23, 11] == -0.1 and G[33, 3] == -1 and G[33, 11] == -0.1

@@ -13,8 +13,8 @@ import pytest
 
 from swarm import config
 from swarm.cli import parse_args
-from swarm.config import ConfigError
-from swarm.faults import parse_rules
+from swarm.config.scenario import ConfigError
+from swarm.faults.injector import parse_rules
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 _PROMPT = re.compile(r"^\s*(?:[\w-]+\$|\$)?\s*((?:[A-Z_]+=\S+\s+)*)(swarm\s.*)$")
@@ -50,7 +50,7 @@ def preflight(argv: list[str]) -> None:
     """Parse ``swarm ARGV`` and run the checks its command makes before starting anything."""
     args = parse_args(argv)
     if args.command == "up":
-        from swarm.launcher import Launcher
+        from swarm.processes.launcher import Launcher
 
         launcher = Launcher(args)  # scenario, overrides, --fault, --chaos
         shutil.rmtree(launcher.log_dir, ignore_errors=True)

@@ -9,11 +9,11 @@ import time
 import pytest
 from conftest import start, stop
 
-from swarm import messages as msg
-from swarm.message_examples import example
-from swarm.recording import pose_topic
-from swarm.recording_read import read_metadata, topic_counts
-from swarm.sim_outputs import load_recording, recompute_summary
+from swarm.recording.arrays import load_recording, recompute_summary
+from swarm.recording.reader import read_metadata, topic_counts
+from swarm.recording.writer import pose_topic
+from swarm.wire import messages as msg
+from swarm.wire.examples import example
 
 pytestmark = pytest.mark.zenoh
 
@@ -133,7 +133,7 @@ def test_rerun_reads_every_uav_pose_from_the_recording(recorded, tmp_path):
 def _load_plan(run: str, n: int) -> list[tuple[str, type, int]]:
     """(key, class, uav id) of one tick of n UAVs: 3 messages per UAV (the command carries the
     telemetry, as an agent's does) and the plant state."""
-    from swarm import keys
+    from swarm.wire import keys
 
     per_uav = {
         keys.measurement_key: msg.Measurement,
@@ -147,7 +147,7 @@ def _load_plan(run: str, n: int) -> list[tuple[str, type, int]]:
 
 def _publish(router: str, run: str, plan, ticks: int, hz: float) -> float:
     """Publish `ticks` ticks of `plan` at `hz`; returns how late the publisher finished [s]."""
-    from swarm.transport import Bus
+    from swarm.wire.transport import Bus
 
     with Bus(connect=[router]) as bus:
         bus.declare(*(k for k, _, _ in plan))
@@ -163,7 +163,7 @@ def _publish(router: str, run: str, plan, ticks: int, hz: float) -> float:
 
 
 def _topic_of(key: str) -> str:
-    from swarm import keys
+    from swarm.wire import keys
 
     return keys.mcap_topic(keys.parse_key(key))
 

@@ -19,10 +19,9 @@ from typing import Any
 import pytest
 from mcap.reader import make_reader
 
-from swarm import foxglove_poses as fp
-from swarm import messages as sm
-from swarm.message_examples import example
-from swarm.recording import (
+from swarm.recording import foxglove as fp
+from swarm.recording.reader import read_messages, read_metadata, recover, topic_counts
+from swarm.recording.writer import (
     METADATA_NAME,
     TF_TOPIC,
     McapRecorder,
@@ -31,7 +30,8 @@ from swarm.recording import (
     pose_topic,
     state_pose_topic,
 )
-from swarm.recording_read import read_messages, read_metadata, recover, topic_counts
+from swarm.wire import messages as sm
+from swarm.wire.examples import example
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 1_700_000_000_000_000_000  # log times: unix ns
@@ -285,8 +285,8 @@ def test_recover_refuses_to_overwrite_its_source(tmp_path: Path) -> None:
 _CHILD = textwrap.dedent(
     """
     import sys, time
-    from swarm import messages as sm
-    from swarm.recording import McapRecorder, install_signal_handlers
+    from swarm.wire import messages as sm
+    from swarm.recording.writer import McapRecorder, install_signal_handlers
 
     path, mode = sys.argv[1], sys.argv[2]
     rec = McapRecorder(path, metadata={"seed": "5", "run_id": "child"},

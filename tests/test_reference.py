@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from swarm.reference import Circle, Lemniscate, Line, Waypoints
+from swarm.model.reference import Circle, Lemniscate, Line, Waypoints
 
 TRAJS = [
     Circle(),

@@ -14,7 +14,8 @@ import pytest
 from conftest import start
 
 from swarm import config, sim
-from swarm.sim_outputs import load_recording, write_mcap
+from swarm.recording.arrays import load_recording
+from swarm.recording.outputs import write_mcap
 
 ENV = {**os.environ, "RERUN_ANALYTICS": "false"}
 
@@ -158,8 +159,8 @@ def test_loaded_recording_matches_what_replay_logs(sim_mcap):
 
 def test_live_view_logs_every_message_kind(sim_mcap, tmp_path):
     """The recorder's live stream (`swarm record --viewer`), saved to a file instead."""
-    from swarm.sim_outputs import sim_messages
-    from swarm.viz import LiveViz
+    from swarm.recording.outputs import sim_messages
+    from swarm.viz.view import LiveViz
 
     res, _ = sim_mcap
     rrd = tmp_path / "live.rrd"

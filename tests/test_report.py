@@ -7,9 +7,9 @@ import pytest
 from conftest import start
 
 from swarm import config, sim
-from swarm.recording import McapRecorder
-from swarm.report import FIGURES
-from swarm.sim_outputs import sim_messages, write_mcap
+from swarm.recording.outputs import sim_messages, write_mcap
+from swarm.recording.writer import McapRecorder
+from swarm.viz.report import FIGURES
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +43,7 @@ def test_report_writes_every_figure_and_the_metrics(paper, tmp_path):
         f"fig{i:02d}" for i in range(6, 12)
     }
     md = (out / "metrics.md").read_text()
-    for u in res.summary.uavs:
+    for u in res.metrics.uavs:
         assert f"| {u.id} | {u.rms_error_m:.4g} |" in md
     assert md.count("| yes |") == len(res.uav_ids) and "| NO |" not in md
 
@@ -57,7 +57,7 @@ def test_report_without_trace_or_summary(paper, tmp_path):
             if topic.endswith("/trace") or topic == "/plant/summary" or m.header.tick >= 100:
                 continue
             rec.write(topic, m, log_time_ns=m.header.stamp_ns)
-    from swarm.report import write_report
+    from swarm.viz.report import write_report
 
     paths = write_report(src, tmp_path / "out")
     for p in paths[:-1]:
@@ -71,8 +71,8 @@ def test_a_uav_gone_before_the_second_half_matches_its_summary(paper):
     recomputation gives NaN: the same, shown as n/a (every departed UAV read 'NO' before)."""
     import dataclasses
 
-    from swarm.report import metrics_markdown
-    from swarm.sim_outputs import load_recording, recompute_summary
+    from swarm.recording.arrays import load_recording, recompute_summary
+    from swarm.viz.report import metrics_markdown
 
     _, path, _ = paper
     rec = load_recording(path)

@@ -1,4 +1,4 @@
-"""Closed-loop behaviour of the paper scenario (compare SPEC §9)."""
+"""Closed-loop behaviour of the paper scenario (compare maths §9)."""
 
 from __future__ import annotations
 
@@ -23,13 +23,13 @@ def runs():
 
 
 def _second_half(res) -> list[float]:
-    return [u.rms_error_second_half_m for u in res.summary.uavs]
+    return [u.rms_error_second_half_m for u in res.metrics.uavs]
 
 
 def test_paper_no_disturbance_converges_and_keeps_apart(runs):
     res = runs("paper")
     assert all(r < 0.01 for r in _second_half(res)), _second_half(res)
-    assert res.summary.min_separation_m > 15.0
+    assert res.metrics.min_separation_m > 15.0
     assert (res.status == 0).all()  # every QP certified SOLVED
 
 
@@ -38,7 +38,7 @@ def test_observer_reduces_sinusoid_error_threefold(runs):
     off = _second_half(runs("paper-disturbed", "dnn", "observer.enabled=false"))
     for a, b in zip(on, off, strict=True):
         assert b >= 3.0 * a, (on, off)
-    # SPEC §9 (independent implementation): off ~0.31/0.61/0.59 m, on ~0.06/0.10/0.11 m.
+    # maths §9 (independent implementation): off ~0.31/0.61/0.59 m, on ~0.06/0.10/0.11 m.
     assert off[0] == pytest.approx(0.31, rel=0.2) and on[0] == pytest.approx(0.06, rel=0.3)
 
 

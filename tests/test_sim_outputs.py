@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from swarm import config, sim
-from swarm.recording_read import read_metadata, topic_counts
-from swarm.sim_outputs import load_recording, recompute_summary, write_outputs
+from swarm.recording.arrays import load_recording, recompute_summary
+from swarm.recording.outputs import write_outputs
+from swarm.recording.reader import read_metadata, topic_counts
 
 
 @pytest.fixture(scope="module")
@@ -59,7 +60,7 @@ def test_mcap_reads_back_the_same_per_tick_values(paper):
 def test_metrics_from_the_mcap_equal_the_sim_summary(paper):
     res, paths = paper
     got = recompute_summary(load_recording(paths[1]))
-    want = res.summary
+    want = res.metrics
     assert got.min_separation_m == want.min_separation_m and got.ticks == want.ticks
     for g, w in zip(got.uavs, want.uavs, strict=True):
         gd, wd = dataclasses.asdict(g), dataclasses.asdict(w)

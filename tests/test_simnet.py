@@ -1,6 +1,6 @@
 """`swarm sim --fault`: faults injected in process, through the wire's messages and logic.
 
-Bounds as issue 6 states them, on the in-process simulation (deterministic: the same rules and
+The reliability bounds of docs/reliability.md, on the in-process simulation (deterministic: the same rules and
 seed give the same run); the distributed runs of tests/test_faults.py show the same on the wire.
 """
 
@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from swarm import config, sim, simnet
-from swarm.faults import parse_rules
+from swarm import config, sim
+from swarm.faults.injector import parse_rules
+from swarm.sim import faulted as simnet
 
 pytestmark = pytest.mark.faults
 
@@ -30,7 +31,7 @@ def _run(sc, *rules):
 
 
 def _rms2(res) -> np.ndarray:
-    return np.array([u.rms_error_second_half_m for u in res.summary.uavs])
+    return np.array([u.rms_error_second_half_m for u in res.metrics.uavs])
 
 
 def _window_rms(res, lo_s: float, hi_s: float) -> np.ndarray:
@@ -100,7 +101,7 @@ def test_partition_of_a_followers_state_recovers_within_20_s(scenario, fault_fre
     is back within 2x its fault-free error within 20 s of the end; everyone keeps apart."""
     res = _run(scenario, "partition:uav/2/state:from_s=60,to_s=70")
     assert res.faults.totals()["partitioned"] == 20
-    assert res.summary.min_separation_m > 10.0
+    assert res.metrics.min_separation_m > 10.0
     late = _window_rms(res, 90.0, 200.0)
     assert np.all(late <= 2.0 * _window_rms(fault_free, 90.0, 200.0))
 
@@ -112,7 +113,7 @@ def test_full_partition_of_a_uav_recovers_within_20_s(scenario, fault_free):
     straight-line safe command at 5 m/s UAV 3 needed 30 s, measured)."""
     res = _run(scenario, "partition:uav=2:from_s=60,to_s=70")
     assert res.faults.safe_commands >= 1
-    assert res.summary.min_separation_m > 10.0
+    assert res.metrics.min_separation_m > 10.0
     late = _window_rms(res, 90.0, 200.0)
     assert np.all(late <= 2.0 * _window_rms(fault_free, 90.0, 200.0))
 
@@ -122,14 +123,14 @@ def test_20_percent_command_loss_keeps_every_uav_within_twice_fault_free(
     scenario, fault_free, seed
 ):
     """Every lost command is flown from the UAV's policy (its controller's affine law around
-    the plan, on the true pose: swarm.command_hold) or plan; every UAV within 2x fault-free
+    the plan, on the true pose: swarm.control.command_hold) or plan; every UAV within 2x fault-free
     (measured 1.03-1.09x over seeds 0-4; with the plan alone 2.2-3.3x) and the UAVs apart."""
     res = _run(scenario, f"drop:command:p=0.2,seed={seed}")
     f = res.faults
     assert f.command_misses == f.totals()["dropped"] > 200
     assert f.planned_commands >= 0.9 * f.command_misses
     assert f.policy_commands >= 0.9 * f.command_misses
-    assert res.summary.min_separation_m > 10.0
+    assert res.metrics.min_separation_m > 10.0
     assert np.all(_rms2(res) <= 2.0 * _rms2(fault_free))
 
 
@@ -161,7 +162,7 @@ def test_a_leader_cut_off_from_its_measurements_orbits_and_recovers_within_20_s(
     back within 2x fault-free within 20 s; the UAVs keep apart (measured 13.5 m)."""
     res = _run(scenario, "partition:uav/1/measurement:from_s=60,to_s=70")
     assert res.faults.safe_commands == 1
-    assert res.summary.min_separation_m > 10.0
+    assert res.metrics.min_separation_m > 10.0
     late = _window_rms(res, 90.0, 200.0)
     assert np.all(late <= 2.0 * _window_rms(fault_free, 90.0, 200.0))
 
@@ -175,8 +176,8 @@ def test_scenario_fault_table_routes_sim_run_through_the_network(scenario):
 
 
 def test_faulted_sim_recording_holds_each_injectors_counts(scenario, tmp_path):
-    from swarm.recording_read import read_messages
-    from swarm.sim_outputs import write_mcap
+    from swarm.recording.outputs import write_mcap
+    from swarm.recording.reader import read_messages
 
     res = _run(scenario, "drop:command:p=0.2", "partition:uav/2/state:from_s=60,to_s=70")
     path = write_mcap(res, tmp_path / "f.mcap")

@@ -1,13 +1,13 @@
-"""swarm.transport on loopback: a polled subscription keeps its samples in Zenoh until polled,
+"""swarm.wire.transport on loopback: a polled subscription keeps its samples in Zenoh until polled,
 in order, the newest ones when more arrived than it holds, through receive-side fault rules."""
 
 from __future__ import annotations
 
 import time
 
-from swarm.faults import FaultInjector, parse_rules
-from swarm.launcher import free_port
-from swarm.transport import Bus
+from swarm.faults.injector import FaultInjector, parse_rules
+from swarm.processes.launcher import free_port
+from swarm.wire.transport import Bus
 
 
 def _pair():

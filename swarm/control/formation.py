@@ -1,0 +1,201 @@
+"""Time-gap formation (maths §2): a follower's reference is its predecessor's broadcast.
+
+UAV i at tick k tracks UAV i-1's broadcast state (x, y, theta, v, omega) of tick k - D.
+The buffer also bridges lost messages: a missing state is dead-reckoned from the nearest
+earlier one with its commanded speeds (the unicycle's closed form, eq 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.model.unicycle import unicycle_exact, wrap_angle
+
+
+@dataclass(frozen=True)
+class BufferedReference:
+    """A reference (5,) [m, m, rad, m/s, rad/s] with how it was obtained.
+
+    source_tick: tick of the broadcast it came from; predicted_ticks: how many samples it was
+    dead-reckoned over (0 = received as is).
+    """
+
+    ref: np.ndarray
+    source_tick: int
+    predicted_ticks: int
+
+
+EVICT_BATCH = 32
+
+
+class PredecessorBuffer:
+    """The last ``capacity`` broadcast states of one predecessor (up to ``EVICT_BATCH`` more),
+    keyed by tick."""
+
+    def __init__(self, time_gap_ticks: int, dt_s: float, capacity: int = 256) -> None:
+        self.gap = int(time_gap_ticks)
+        self.dt_s = float(dt_s)
+        self.capacity = max(int(capacity), self.gap + 2)
+        self._states: dict[int, np.ndarray] = {}
+        self._flown: dict[int, tuple[float, float]] = {}  # speeds of lost states, if known
+        self.latest_tick = -1
+
+    def __len__(self) -> int:
+        return len(self._states)
+
+    def clear(self) -> None:
+        """Forget everything (the chain re-linked to another predecessor)."""
+        self._states.clear()
+        self._flown.clear()
+        self.latest_tick = -1
+
+    def push(self, tick: int, state: np.ndarray) -> None:
+        """Store the broadcast (5,) [x_m, y_m, theta_rad, v_mps, omega_radps] of ``tick``."""
+        self._states[int(tick)] = np.asarray(state, dtype=float).copy()
+        self.latest_tick = max(self.latest_tick, int(tick))
+        # The oldest ones go EVICT_BATCH at a time: sorting the full buffer at every push
+        # (every tick of a follower, once the buffer is full) cost more than the push.
+        if len(self._states) > self.capacity + EVICT_BATCH:
+            for old in sorted(self._states)[: len(self._states) - self.capacity]:
+                del self._states[old]
+
+    def correct_speeds(self, tick: int, v_mps: float, omega_radps: float) -> None:
+        """The speeds really flown over ``tick`` (the broadcast ones were the commanded ones,
+        and the plant applied others because the command was lost)."""
+        if int(tick) in self._states:
+            self._states[int(tick)][3:5] = (v_mps, omega_radps)
+        else:  # the state itself was lost: its speeds are known all the same
+            self._flown[int(tick)] = (float(v_mps), float(omega_radps))
+            for old in [t for t in self._flown if t < int(tick) - self.capacity]:
+                del self._flown[old]
+
+    def state(self, tick: int) -> np.ndarray:
+        """The broadcast (5,) of ``tick`` (KeyError if it was not received)."""
+        return self._states[int(tick)]
+
+    def has(self, tick: int) -> bool:
+        return int(tick) in self._states
+
+    def upcoming(self, k: int, n: int) -> list[np.ndarray]:
+        """The broadcasts that are the references of ticks k+1, k+2, .. (at most n), as long
+        as they were received: the states of wanted_tick(k+1), wanted_tick(k+2), .."""
+        st, rows = self._states, []
+        for j in range(int(k) + 1 - self.gap, int(k) + 1 - self.gap + int(n)):
+            s = st.get(j if j > 0 else 0)
+            if s is None:
+                break
+            rows.append(s)
+        return rows
+
+    def wanted_tick(self, k: int) -> int:
+        """The tick whose state is the reference at tick k: k - D, or 0 before tick D."""
+        return max(int(k) - self.gap, 0)
+
+    def reference(self, k: int) -> BufferedReference | None:
+        """Reference for tick k, dead-reckoned if its state is missing; None if empty."""
+        if not self._states:
+            return None
+        j = self.wanted_tick(k)
+        if j in self._states:
+            return BufferedReference(self._states[j], j, 0)
+        earlier = [t for t in self._states if t < j]
+        if not earlier:
+            first = min(self._states)
+            if j >= first:  # before tick D: the oldest state received (maths §2)
+                return BufferedReference(self._states[first], first, 0)
+            # Joined or re-linked mid-run: the first broadcast is newer than tick k - D. Run it
+            # back along its arc rather than chase the predecessor's current pose (that closes
+            # the time gap: 3 m separation measured on a rejoin).
+            s = self._states[first]
+            pose = unicycle_exact(s[:3], s[3], s[4], (j - first) * self.dt_s)
+            ref = np.array([pose[0], pose[1], wrap_angle(pose[2]), s[3], s[4]])
+            return BufferedReference(ref, first, first - j)
+        j0 = max(earlier)
+        s = self._states[j0]
+        pose = unicycle_exact(s[:3], s[3], s[4], (j - j0) * self.dt_s)
+        ref = np.array([pose[0], pose[1], wrap_angle(pose[2]), s[3], s[4]])
+        return BufferedReference(ref, j0, j - j0)
+
+
+MAX_BRIDGE_TICKS = 8  # 4 s at the paper's dt; longer: plain dead reckoning (safe mode by then)
+
+
+def applied_speeds(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, float]:
+    """(v, omega) of the unicycle arc from pose ``a`` to pose ``b`` in ``dt_s`` (eq 1 inverted)."""
+    dth = float(wrap_angle(b[2] - a[2]))
+    chord = float(np.hypot(b[0] - a[0], b[1] - a[1]))
+    arc = chord if abs(dth) < 1e-9 else chord * dth / (2.0 * np.sin(dth / 2.0))
+    return arc / dt_s, dth / dt_s
+
+
+def hermite_pose(a: np.ndarray, b: np.ndarray, span_s: float, f: float) -> np.ndarray:
+    """The pose (3,) at fraction f in [0, 1] between the states a and b (5,) ``span_s`` apart:
+    a cubic Hermite curve through both positions with both headings as tangents (speed: the
+    arc's), heading along the curve. One unicycle arc cannot match both end headings when the
+    predecessor manoeuvred in between (1.6 m off over a 1.5 s gap, measured)."""
+    v, _ = applied_speeds(a, b, span_s)
+    m0 = v * span_s * np.array([np.cos(a[2]), np.sin(a[2])])
+    m1 = v * span_s * np.array([np.cos(b[2]), np.sin(b[2])])
+    p0, p1 = np.asarray(a[:2], dtype=float), np.asarray(b[:2], dtype=float)
+    f2, f3 = f * f, f * f * f
+    pos = (2 * f3 - 3 * f2 + 1) * p0 + (f3 - 2 * f2 + f) * m0 + (-2 * f3 + 3 * f2) * p1
+    pos = pos + (f3 - f2) * m1
+    tangent = (6 * f2 - 6 * f) * (p0 - p1) + (3 * f2 - 4 * f + 1) * m0 + (3 * f2 - 2 * f) * m1
+    if np.hypot(*tangent) < 1e-9:  # standing still: interpolate the heading
+        theta = a[2] + f * wrap_angle(b[2] - a[2])
+    else:
+        theta = np.arctan2(tangent[1], tangent[0])
+    return np.array([pos[0], pos[1], wrap_angle(theta)])
+
+
+class BridgingBuffer(PredecessorBuffer):
+    """The predecessor buffer, bridging a lost state better than plain dead reckoning.
+
+    The follower lags its predecessor by D ticks, so when the state of tick j = k - D is lost
+    the states of j + 1 .. k - 1 have usually arrived: the pose is interpolated on a Hermite
+    curve (:func:`hermite_pose`) between the nearest received states before and after j, and
+    the speeds are the ones flown if a later broadcast said so, else interpolated linearly.
+    With nothing after j, it is dead-reckoned from the last state with its commanded speeds
+    corrected by the disturbance seen on the latest pair of consecutive states
+    (:meth:`disturbance_seen`).
+    Plain dead reckoning lets the disturbance observer mistake the prediction error for a
+    disturbance and amplify it down the chain (measured under 30 % loss: see tests/test_faults).
+    """
+
+    def disturbance_seen(self, tick: int) -> tuple[float, float]:
+        """The predecessor's applied minus commanded (v [m/s], omega [rad/s]) over the latest
+        tick t < ``tick`` whose states t and t + 1 both arrived (within MAX_BRIDGE_TICKS), or
+        zero: the disturbance changes slowly, one lost state should not lose its estimate."""
+        st = self._states
+        for t in range(int(tick) - 1, int(tick) - 1 - MAX_BRIDGE_TICKS, -1):
+            if t in st and t + 1 in st:
+                v, w = applied_speeds(st[t], st[t + 1], self.dt_s)
+                return v - float(st[t][3]), w - float(st[t][4])
+        return 0.0, 0.0
+
+    def reference(self, k: int) -> BufferedReference | None:
+        st, j = self._states, self.wanted_tick(k)
+        if not st or j in st:  # received (every tick without loss): no scan of the buffer
+            return super().reference(k)
+        before = [t for t in st if t < j]
+        if not before:
+            return super().reference(k)
+        j0 = max(before)
+        a, dt = st[j0], self.dt_s
+        after = [t for t in st if t > j]
+        if not after and j - j0 > MAX_BRIDGE_TICKS:  # silent (dead?) predecessor: plain DR
+            return super().reference(k)
+        if after:
+            j1 = min(after)
+            b = st[j1]
+            f = (j - j0) / (j1 - j0)
+            pose = hermite_pose(a, b, (j1 - j0) * dt, f)
+            vw = np.array(self._flown[j]) if j in self._flown else (1.0 - f) * a[3:5] + f * b[3:5]
+        else:
+            dv, dw = self.disturbance_seen(j0)
+            v, w = float(a[3]) + dv, float(a[4]) + dw
+            pose = unicycle_exact(a[:3], v, w, (j - j0) * dt)
+            vw = np.array(self._flown[j]) if j in self._flown else np.array([v, w])
+        return BufferedReference(np.r_[pose[0], pose[1], wrap_angle(pose[2]), vw], j0, j - j0)

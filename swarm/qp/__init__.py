@@ -1,0 +1,17 @@
+"""Quadratic programs min ½xᵀPx + qᵀx s.t. Gx <= h, lb <= x <= ub, and their solvers.
+
+- :mod:`swarm.qp.problem`: validation, :class:`QPStatus`, the frozen :class:`QPResult`, KKT
+  residuals, dense Cholesky kernels.
+- :mod:`swarm.qp.workspace`: the one-array workspace both networks run on, and the
+  OSQP-style setup / update / solve lifecycle (:class:`~swarm.qp.workspace.WorkspaceSolver`).
+- :mod:`swarm.qp.dual`: the dual projection network (``"dnn"``, the default).
+- :mod:`swarm.qp.primal_dual`: the paper's primal-dual projection network (``"pdnn"``).
+- :mod:`swarm.qp.active_set`: the certified polish both networks share.
+- :mod:`swarm.qp.backends`: daqp (``"exact"``) and OSQP (``"osqp"``) behind the same lifecycle.
+- :mod:`swarm.qp.solvers`: :func:`make_solver` and :func:`solve_qp` by backend name.
+"""
+
+from swarm.qp.problem import QPResult, QPStatus, kkt_residual
+from swarm.qp.solvers import SOLVER_NAMES, make_solver, solve_qp
+
+__all__ = ["SOLVER_NAMES", "QPResult", "QPStatus", "kkt_residual", "make_solver", "solve_qp"]
