@@ -2,18 +2,13 @@
 
 Per measurement of tick k: the reference (the mission trajectory when it has no predecessor,
 else the predecessor's broadcast of tick k - D from the buffer, dead-reckoned if missing),
-one :class:`swarm.control.controller.Controller` step, then the command (for the plant, with the plan,
-the policy and the tick's telemetry) and the state (for the follower) are published, in that
-order.
+one :class:`swarm.control.controller.Controller` step, then the command (for the plant, with
+the plan, the policy and the tick's telemetry) and the state (for the follower) are published,
+in that order.
 
-Threads: the measurement is handled on its subscriber's thread and topology and summary
-messages on the main thread (which also watches for a signal and for the plant's departure),
-one at a time (``Agent.work``). The predecessor's states wait in Zenoh and are taken by the
-measurement's handler (``Bus.subscribe_polled``); only a receive-side fault rule that delays
-them delivers them from its timer thread, hence ``Agent.pilot_lock``. Handling the measurement
-where it arrives instead of queueing it for the main thread saved a thread hand-off per tick:
-the N = 3 lockstep tick 1.20 -> 1.07 ms (medians of six interleaved pairs,
-bench/distributed.py) and 11 % of an agent's CPU.
+Threads: the measurement is handled on its subscriber's thread, topology and summary on the
+main thread (``Agent.work``); the predecessor's states wait in Zenoh until the measurement's
+handler polls them (``Bus.subscribe_polled``). Why: docs/design.md#agent-threads.
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ wall-clock tick times. /proc is read at those ticks only, so as not to load the 
 Right after each N, the transport floor of that N (bench/transport_floor.py: the same
 processes and messages, agents that compute nothing), and the ratio of the two ticks.
 Each N runs twice by default (``--cpu-latency both``): as is, then with this process holding a
-CPU wake-up latency request of 0 us (``swarm.runtime.cpu_latency``, what ``--cpu-latency-us 0`` does in
-the swarm): the idle cores poll instead of halting, and each thread wakes warm.
+CPU wake-up latency request of 0 us (``swarm.runtime.cpu_latency``, what ``--cpu-latency-us 0``
+does in the swarm): the idle cores poll instead of halting, and each thread wakes warm.
 With ``--repeats R`` every N and setting runs R times, interleaved, and a second table gives
 the median and the range of the R tick p50s (one run's p50 moves by 10-20 % on this machine).
 Then `swarm up paper` against `swarm sim paper`, wall time each (and with the request).

@@ -103,7 +103,8 @@ class Plant:
         self.agent_names: dict[int, str] = {}  # uav id -> the name of the agent flying it
         self.joined_at: dict[int, float] = {}
         _, loiter_mps = safe_mode_settings(sc)
-        # A missing command: the UAV's policy on its true pose, else its plan (swarm.control.command_hold).
+        # A missing command: the UAV's policy on its true pose, else its plan
+        # (swarm.control.command_hold).
         self.hold = CommandHold(
             self.dt, command_timeout_s, loiter_mps, sc.vehicle, (sc.mpc.du_min, sc.mpc.du_max)
         )

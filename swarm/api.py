@@ -1,9 +1,11 @@
-"""The functions behind ``import swarm``: :func:`load_scenario` and :func:`simulate`.
+"""The functions of ``import swarm``: :func:`load_scenario`, :func:`simulate`, :func:`solve_qp`.
 
 This module imports nothing heavy at import time: the numeric kernels are imported inside
-:func:`simulate`, after :func:`swarm.runtime.jit.ensure_built` (what ``swarm sim`` does).
-Use them through the package front (``swarm.simulate``); ``swarm sim`` runs
-:func:`simulate` too, so the command line and the API cannot drift apart.
+:func:`simulate` and :func:`solve_qp`, after :func:`swarm.runtime.jit.ensure_built` (as
+``swarm sim`` does). Use them through the package front (``swarm.simulate``). ``swarm sim``
+runs :func:`dispatch`, the body of :func:`simulate`, and writes
+:meth:`~swarm.sim.result.SimResult.summary` as its JSON: the command line and the API cannot
+drift apart.
 """
 
 from __future__ import annotations
@@ -16,10 +18,13 @@ from swarm.config.scenario import ConfigError, Scenario
 from swarm.config.scenario import load as _load
 
 if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
     from swarm.faults.injector import Rule
+    from swarm.qp.problem import QPResult
     from swarm.sim.result import SimResult
 
-__all__ = ["load_scenario", "simulate"]
+__all__ = ["load_scenario", "simulate", "solve_qp"]
 
 SOLVERS = ("dnn", "pdnn", "exact")  # the choices of `swarm sim --solver`
 
@@ -45,7 +50,7 @@ def _override_items(overrides: Mapping[str, Any] | Iterable[str] | str | None) -
     if isinstance(overrides, str):
         return [overrides]
     if isinstance(overrides, Mapping):
-        from swarm.config.scenario import _toml_value
+        from swarm.config.scenario import toml_value
 
         items = []
         for key, value in overrides.items():
@@ -55,7 +60,7 @@ def _override_items(overrides: Mapping[str, Any] | Iterable[str] | str | None) -
             if hasattr(value, "tolist"):  # numpy scalars and arrays
                 value = value.tolist()
             try:
-                text = _toml_value(value)
+                text = toml_value(value)
             except TypeError as exc:
                 raise ConfigError(f"{key}: got {value!r}; {exc}") from None
             items.append(f"{key}={text}")
@@ -172,7 +177,7 @@ def simulate(
     TypeError
         ``scenario`` or a fault is of another type.
     swarm.runtime.jit.KernelError
-        ``SWARM_KERNELS=aot`` and the kernel module cannot be built.
+        ``SWARM_KERNELS`` is invalid, or ``aot`` and the kernel module cannot be built.
 
     Examples
     --------
@@ -212,3 +217,85 @@ def dispatch(sc: Scenario, solver: str | None, rules: list[Rule], *, progress: b
         from swarm.sim import inprocess
 
         return inprocess.run(sc, solver, progress=bar.update)
+
+
+def solve_qp(
+    P: ArrayLike,
+    q: ArrayLike,
+    G: ArrayLike | None = None,
+    h: ArrayLike | None = None,
+    lb: ArrayLike | None = None,
+    ub: ArrayLike | None = None,
+    *,
+    solver: str = "dnn",
+    tol: float = 1e-6,
+    max_iter: int | None = None,
+    x0: ArrayLike | None = None,
+    y0: ArrayLike | None = None,
+    **options: Any,
+) -> QPResult:
+    """Solve one quadratic program ``min ½ xᵀPx + qᵀx  s.t.  G x <= h,  lb <= x <= ub``.
+
+    The convention of qpsolvers and OSQP. The answer is certified: ``SOLVED`` only when the
+    ∞-norm KKT natural residual in the caller's coordinates is at most ``tol``
+    (:func:`swarm.qp.kkt_residual` recomputes it). For many QPs of one shape, reuse one
+    solver object from :func:`swarm.qp.make_solver` (setup / update / solve) instead.
+
+    Parameters
+    ----------
+    P : (n, n) array_like
+        The Hessian, symmetric positive definite.
+    q : (n,) array_like
+        The linear term.
+    G : (m, n) array_like, optional
+        The inequality rows (None: no rows).
+    h : (m,) array_like, optional
+        Their right-hand side, required with ``G``.
+    lb, ub : (n,) array_like, optional
+        Bounds on x (None: unbounded; ±inf entries allowed).
+    solver : {"dnn", "pdnn", "exact", "osqp"}, default "dnn"
+        The dual projection network, the paper's primal-dual projection network, daqp (an
+        exact active-set solver) or OSQP.
+    tol : float, default 1e-6
+        The certificate tolerance on the KKT residual.
+    max_iter : int, optional
+        Sweeps (dnn), iterations (pdnn) or the exact solver's limit; None: the backend's.
+    x0 : (n,) array_like, optional
+        A primal warm start (the dual network ignores it: its state is the multipliers).
+    y0 : (m,) array_like, optional
+        A warm start of the row multipliers.
+    **options
+        Backend options, e.g. ``omega`` and ``polish`` (dnn), ``gamma`` and
+        ``record_trajectory`` (pdnn).
+
+    Returns
+    -------
+    QPResult
+        ``x`` (n,), ``status`` (:class:`QPStatus`), ``iterations``, ``residual``,
+        ``objective``, multipliers ``y`` (m,), ``y_lb``, ``y_ub`` (n,), ``solve_time_s``.
+        An infeasible or numerically hopeless QP is a status, not an exception.
+
+    Raises
+    ------
+    ValueError
+        An array has the wrong shape, or ``solver`` or an option is unknown or out of range.
+    swarm.runtime.jit.KernelError
+        ``SWARM_KERNELS`` is invalid, or ``aot`` and the kernel module cannot be built.
+
+    Examples
+    --------
+    >>> import numpy as np, swarm
+    >>> P, q = np.array([[4.0, 1.0], [1.0, 2.0]]), np.array([1.0, 1.0])
+    >>> G, h = np.array([[-1.0, -1.0]]), np.array([-1.0])      # x1 + x2 >= 1
+    >>> r = swarm.solve_qp(P, q, G, h, lb=[0, 0], ub=[0.7, 0.7])
+    >>> r.status is swarm.QPStatus.SOLVED, np.round(r.x, 4)
+    (True, array([0.3, 0.7]))
+    >>> exact = swarm.solve_qp(P, q, G, h, lb=[0, 0], ub=[0.7, 0.7], solver="exact")
+    >>> abs(r.objective - exact.objective) < 1e-6
+    True
+    """
+    ensure_kernels()  # before the first import of a kernel module
+    from swarm.qp.solvers import solve_qp as _solve
+
+    return _solve(P, q, G, h, lb, ub, solver=solver, tol=tol, max_iter=max_iter, x0=x0, y0=y0,
+                  **options)  # fmt: skip

@@ -70,3 +70,15 @@ def test_overrides():
 def test_unknown_scenario_name_lists_shipped():
     with pytest.raises(ConfigError, match="paper-disturbed"):
         config.load("no-such-scenario")
+
+
+def test_replace_validates_and_records_the_replaced_sections():
+    import dataclasses
+
+    sc = config.load("paper")
+    four = config.replace(sc, fleet=dataclasses.replace(sc.fleet, count=4))
+    assert four.fleet.count == 4
+    assert config.loads(four.source_toml).fleet.count == 4  # what a recording keeps
+    assert config.with_overrides(four, ["scenario.seed=3"]).fleet.count == 4
+    with pytest.raises(config.ConfigError, match="fleet.count"):
+        config.replace(sc, fleet=dataclasses.replace(sc.fleet, count=0))

@@ -148,7 +148,9 @@ def test_each_layer_imports_only_the_layers_below_it(module):
     layer = _layer(module)
     assert layer in LAYERS, f"{module}: a new subpackage needs its place in LAYERS"
     above = {
-        t for t in GRAPH[module] if t.startswith("swarm") and _layer(t) not in {layer, *LAYERS[layer]}
+        t
+        for t in GRAPH[module]
+        if t.startswith("swarm") and _layer(t) not in {layer, *LAYERS[layer]}
     }
     assert not above, f"{module} ({layer}) imports {sorted(above)}"
 
@@ -176,7 +178,9 @@ def test_importing_the_maths_loads_no_io_library():
 
 
 def test_pyproject_lists_every_subpackage():
-    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    listed = set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
     on_disk = {m for m, p in MODULES.items() if p.name == "__init__.py"}
     assert listed == on_disk
 
@@ -192,6 +196,6 @@ def test_the_wheel_installs_agents_and_plant_inside_swarm(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     top = {n.split("/")[0] for n in names if not n.split("/")[0].endswith(".dist-info")}
     assert top == {"swarm"}
-    for expected in ("swarm/agents/agent.py", "swarm/plant/plant.py", "swarm/py.typed",
-                     "swarm/config/scenarios/paper.toml", "swarm/wire/proto/swarm.proto"):  # fmt: skip
-        assert expected in names
+    expected = ("swarm/agents/agent.py", "swarm/plant/plant.py", "swarm/py.typed",
+                "swarm/config/scenarios/paper.toml", "swarm/wire/proto/swarm.proto")  # fmt: skip
+    assert set(expected) <= set(names)

@@ -1,7 +1,8 @@
 """`swarm sim --fault`: faults injected in process, through the wire's messages and logic.
 
-The reliability bounds of docs/reliability.md, on the in-process simulation (deterministic: the same rules and
-seed give the same run); the distributed runs of tests/test_faults.py show the same on the wire.
+The reliability bounds of docs/reliability.md, on the in-process simulation (deterministic: the
+same rules and seed give the same run); the distributed runs of tests/test_faults.py show the
+same on the wire.
 """
 
 from __future__ import annotations

@@ -73,4 +73,6 @@ def test_trajectory_is_bit_identical(key):
 
 
 if __name__ == "__main__" and sys.argv[1:] == ["--write"]:
-    GOLDEN.write_text(json.dumps({k: digest(run(k)) for k in KEYS}, indent=1, sort_keys=True) + "\n")
+    GOLDEN.write_text(
+        json.dumps({k: digest(run(k)) for k in KEYS}, indent=1, sort_keys=True) + "\n"
+    )

@@ -332,8 +332,14 @@ def load(name_or_path: str = "paper", overrides: list[str] = ()) -> Scenario:
 
 
 def replace(sc: Scenario, **sections: Any) -> Scenario:
-    """A copy with whole sections replaced (sections are frozen dataclasses)."""
-    return dataclasses.replace(sc, **sections)
+    """A copy with whole sections replaced (each a frozen dataclass), validated as a file is.
+
+    The copy's ``source_toml`` is the scenario written out (:func:`dumps`), so that a recording
+    of it, the agents it is sent to and :func:`with_overrides` all see the replaced sections.
+    Raises :class:`ConfigError` naming the field of a bad value.
+    """
+    new = dataclasses.replace(sc, **sections, source_toml="", overrides=())
+    return loads(dumps(new))
 
 
 def with_overrides(sc: Scenario, overrides: list[str]) -> Scenario:
@@ -342,7 +348,7 @@ def with_overrides(sc: Scenario, overrides: list[str]) -> Scenario:
 
 
 # ---------------------------------------------------------------- writing
-def _toml_value(v: Any) -> str:
+def toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, int | float):
@@ -352,9 +358,9 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, str):
         return '"' + v.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
     if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
     if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+        return "{" + ", ".join(f"{k} = {toml_value(x)}" for k, x in v.items()) + "}"
     raise TypeError(f"cannot write {type(v).__name__} to TOML")
 
 
@@ -371,11 +377,11 @@ def dumps(sc: Scenario) -> str:
         section = getattr(sc, f.name)
         if f.name == "faults":
             if section:
-                lines.append(f"faults = {_toml_value(section)}")
+                lines.append(f"faults = {toml_value(section)}")
             continue
         lines.append(f"[{f.name}]")
         for sf in dataclasses.fields(section):
-            lines.append(f"{sf.name} = {_toml_value(getattr(section, sf.name))}")
+            lines.append(f"{sf.name} = {toml_value(getattr(section, sf.name))}")
         lines.append("")
     # Root keys must precede tables in TOML: move the faults line to the front.
     faults = [ln for ln in lines if ln.startswith("faults = ")]

@@ -12,12 +12,8 @@ A missing command is replaced, in this order, by
    turn rate held, slowing at ``SAFE_DECEL_MPS2`` to the loiter speed: an orbit) so that a
    silent UAV flies predictably.
 
-Why the policy: the plan alone is 0.5 s of open loop per lost command; the heading loop reacts
-to centimetres, and 20 % command loss cost 2.2-2.7x the fault-free error (median of 5 seeds,
-worst 3.3x); the policy closes the loop on the fresh pose and brings it to 1.03-1.09x (measured,
-`python bench/faults.py --compare-plan`). Holding the last command instead of the plan excites
-the heading loop's alternating mode (measured: 20 % command loss diverges with a hold, not with
-the plan).
+Why the policy and not the plan alone or a hold: it closes the loop on the fresh pose (measured
+in docs/design.md#command-hold-policy).
 """
 
 from __future__ import annotations

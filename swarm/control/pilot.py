@@ -10,7 +10,8 @@ missing); a predecessor silent for longer than ``safe_after_s`` puts the UAV in 
 heading, slow to the loiter speed at ``SAFE_DECEL_MPS2``) until its messages return.
 
 Lost measurements (the UAV's own, from the plant): the plant flew the policy or plan sent with
-the last command meanwhile (networked MPC, :class:`swarm.control.command_hold.CommandHold`). At the next
+the last command meanwhile (networked MPC, :class:`swarm.control.command_hold.CommandHold`). At
+the next
 measurement the controller closes the last sample it computed, runs its observer over the gap
 on the errors the model predicts from the inputs flown (with the gap's reference speeds), and
 takes u(k-1) from what the plant says it flew (:meth:`swarm.control.controller.Controller.step`,

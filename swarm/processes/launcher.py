@@ -91,7 +91,10 @@ CLIENT_FROM_PROCESSES = 20  # agent processes from which `swarm up --mode auto` 
 
 
 def swarm_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "swarm.cli", *args]
+    """A child's command line. -P: the working directory never shadows the installed package
+    (in a checkout, ./swarm lacks swarm.agents and swarm.plant, which install from agents/ and
+    plant/)."""
+    return [sys.executable, "-P", "-m", "swarm.cli", *args]
 
 
 class Launcher:

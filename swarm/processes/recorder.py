@@ -1,8 +1,9 @@
 """``swarm record``: subscribes to ``swarm/<run>/**`` and writes ``OUT/<run-id>.mcap``.
 
 - The Zenoh callback only enqueues (receive wall time, key, payload); the main thread decodes
-  each payload with its topic's class (``swarm.wire.messages.decode``, validated, run id checked) and
-  writes it through ``swarm.recording.writer.McapRecorder`` on the topic ``keys.mcap_topic`` (e.g.
+  each payload with its topic's class (``swarm.wire.messages.decode``, validated, run id
+  checked) and writes it through ``swarm.recording.writer.McapRecorder`` on the topic
+  ``keys.mcap_topic`` (e.g.
   ``/uav/3/telemetry``), with the foxglove poses the recorder derives. Log time is the receive
   wall clock, publish time the header stamp. Malformed payloads and keys outside the layout are
   counted, not recorded (they have no schema).

@@ -4,7 +4,8 @@ Every message the processes exchange per tick (the plant's Measurement, each age
 and AgentState) is encoded as on the wire and passed through fault injectors
 (:class:`swarm.faults.injector.FaultInjector`, the same rules, grammar and random streams as the
 processes': one injector per publisher, role "plant" or "agent" and the UAV id), then decoded
-by its receiver, which runs the processes' own logic: :class:`swarm.control.pilot.Pilot` for an agent
+by its receiver, which runs the processes' own logic: :class:`swarm.control.pilot.Pilot` for an
+agent
 (bridging, safe mode, lost measurements), :class:`swarm.control.command_hold.CommandHold` for the
 plant (policy, plan, hold, safe command). Delays and reordering run on the simulation's clock (a
 message delayed by 150 ms with dt = 100 ms is delivered before tick k + 2), so a run is

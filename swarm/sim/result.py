@@ -74,6 +74,15 @@ class SimResult:
     faults : FaultReport or None
         What the fault injectors did (:class:`swarm.sim.faulted.FaultReport`), for a run
         with fault rules; None otherwise.
+
+    Examples
+    --------
+    >>> import swarm
+    >>> res = swarm.simulate("paper")
+    >>> res.t_s.shape, res.pose.shape, res.err.shape, res.u.shape, res.status.shape
+    ((400,), (401, 3, 3), (400, 3, 3), (400, 3, 2), (400, 3))
+    >>> bool((res.status == swarm.QPStatus.SOLVED.value).all())
+    True
     """
 
     scenario: cfg.Scenario
@@ -113,9 +122,12 @@ class SimResult:
         Examples
         --------
         >>> import swarm
-        >>> res = swarm.simulate("paper")  # doctest: +SKIP
-        >>> [round(u["rms_error_second_half_m"], 3) for u in res.summary()["uavs"]]  # doctest: +SKIP
-        [0.0, 0.002, 0.003]
+        >>> s = swarm.simulate("paper").summary()
+        >>> s["scenario"], s["ticks"], [u["id"] for u in s["uavs"]]
+        ('paper', 400, [1, 2, 3])
+        >>> hit = swarm.simulate("paper", faults=["drop:state:p=0.2"])
+        >>> "faults" in s, "faults" in hit.summary()
+        (False, True)
         """
         metrics = self.metrics if self.metrics is not None else summarize(self)
         out = metrics.to_dict()
@@ -141,8 +153,9 @@ class SimResult:
 
         Examples
         --------
-        >>> res.save_npz("run.npz")  # doctest: +SKIP
-        >>> numpy.load("run.npz")["pose"].shape  # doctest: +SKIP
+        >>> import numpy, swarm
+        >>> path = swarm.simulate("paper").save_npz(tmp_path / "run.npz")  # doctest: +SKIP
+        >>> numpy.load(path)["pose"].shape  # doctest: +SKIP
         (401, 3, 3)
         """
         arrays = {

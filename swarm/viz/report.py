@@ -12,8 +12,8 @@ Figures (PNG, matplotlib Agg), from the recorded messages only:
 - `fig11_tracking_errors_disturbance.png`: tracking distance (log scale) and the estimation
   error d - d_hat per UAV (Fig 11, same remark);
 - `solver.png`: iterations, residual and solve time per tick.
-`metrics.md`: the metrics recomputed from the recording (`swarm.model.metrics`), next to the run's own
-RunSummary when the recording holds one.
+`metrics.md`: the metrics recomputed from the recording (`swarm.model.metrics`), next to the
+run's own RunSummary when the recording holds one.
 """
 
 from __future__ import annotations

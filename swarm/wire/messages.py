@@ -327,7 +327,8 @@ def command_and_state(
 
 class CommandPolicy(Sequence):
     """A decoded Command's policy, tick after tick: item j is (ref (5,), e_pred (3,), u_c (2,),
-    gain (2, 3)) arrays for tick k+1+j (the fields of swarm.control.command_hold.PolicySample). Lazy:
+    gain (2, 3)) arrays for tick k+1+j (the fields of swarm.control.command_hold.PolicySample).
+    Lazy:
     the plant keeps every command's policy and needs one only when a command is lost
     (converting each on receipt cost 14 us per command, measured)."""
 

@@ -1,11 +1,9 @@
-from collections.abc import Iterable as _Iterable
-from collections.abc import Mapping as _Mapping
-from typing import ClassVar as _ClassVar
-
-from google.protobuf import descriptor as _descriptor
-from google.protobuf import message as _message
 from google.protobuf.internal import containers as _containers
 from google.protobuf.internal import enum_type_wrapper as _enum_type_wrapper
+from google.protobuf import descriptor as _descriptor
+from google.protobuf import message as _message
+from collections.abc import Iterable as _Iterable, Mapping as _Mapping
+from typing import ClassVar as _ClassVar, Optional as _Optional, Union as _Union
 
 DESCRIPTOR: _descriptor.FileDescriptor
 
@@ -48,7 +46,6 @@ class Role(int, metaclass=_enum_type_wrapper.EnumTypeWrapper):
     ROLE_UNSPECIFIED: _ClassVar[Role]
     ROLE_LEADER: _ClassVar[Role]
     ROLE_FOLLOWER: _ClassVar[Role]
-
 MSG_TYPE_UNSPECIFIED: MsgType
 MSG_TYPE_MEASUREMENT: MsgType
 MSG_TYPE_COMMAND: MsgType
@@ -79,7 +76,7 @@ ROLE_LEADER: Role
 ROLE_FOLLOWER: Role
 
 class Header(_message.Message):
-    __slots__ = ("msg_type", "run_id", "schema_version", "stamp_ns", "tick", "uav_id")
+    __slots__ = ("schema_version", "msg_type", "run_id", "tick", "stamp_ns", "uav_id")
     SCHEMA_VERSION_FIELD_NUMBER: _ClassVar[int]
     MSG_TYPE_FIELD_NUMBER: _ClassVar[int]
     RUN_ID_FIELD_NUMBER: _ClassVar[int]
@@ -92,46 +89,26 @@ class Header(_message.Message):
     tick: int
     stamp_ns: int
     uav_id: int
-    def __init__(
-        self,
-        schema_version: int | None = ...,
-        msg_type: MsgType | str | None = ...,
-        run_id: str | None = ...,
-        tick: int | None = ...,
-        stamp_ns: int | None = ...,
-        uav_id: int | None = ...,
-    ) -> None: ...
+    def __init__(self, schema_version: _Optional[int] = ..., msg_type: _Optional[_Union[MsgType, str]] = ..., run_id: _Optional[str] = ..., tick: _Optional[int] = ..., stamp_ns: _Optional[int] = ..., uav_id: _Optional[int] = ...) -> None: ...
 
 class Envelope(_message.Message):
     __slots__ = ("header",)
     HEADER_FIELD_NUMBER: _ClassVar[int]
     header: Header
-    def __init__(self, header: Header | _Mapping | None = ...) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ...) -> None: ...
 
 class Pose2D(_message.Message):
-    __slots__ = ("theta_rad", "x_m", "y_m")
+    __slots__ = ("x_m", "y_m", "theta_rad")
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
     THETA_RAD_FIELD_NUMBER: _ClassVar[int]
     x_m: float
     y_m: float
     theta_rad: float
-    def __init__(
-        self, x_m: float | None = ..., y_m: float | None = ..., theta_rad: float | None = ...
-    ) -> None: ...
+    def __init__(self, x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ...) -> None: ...
 
 class Measurement(_message.Message):
-    __slots__ = (
-        "applied_omega_radps",
-        "applied_v_mps",
-        "command_held",
-        "header",
-        "predecessor_id",
-        "sim_time_s",
-        "theta_rad",
-        "x_m",
-        "y_m",
-    )
+    __slots__ = ("header", "x_m", "y_m", "theta_rad", "sim_time_s", "predecessor_id", "command_held", "applied_v_mps", "applied_omega_radps")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
@@ -150,32 +127,10 @@ class Measurement(_message.Message):
     command_held: bool
     applied_v_mps: float
     applied_omega_radps: float
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        x_m: float | None = ...,
-        y_m: float | None = ...,
-        theta_rad: float | None = ...,
-        sim_time_s: float | None = ...,
-        predecessor_id: int | None = ...,
-        command_held: bool | None = ...,
-        applied_v_mps: float | None = ...,
-        applied_omega_radps: float | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., sim_time_s: _Optional[float] = ..., predecessor_id: _Optional[int] = ..., command_held: _Optional[bool] = ..., applied_v_mps: _Optional[float] = ..., applied_omega_radps: _Optional[float] = ...) -> None: ...
 
 class Command(_message.Message):
-    __slots__ = (
-        "header",
-        "omega_radps",
-        "plan_omega_radps",
-        "plan_v_mps",
-        "policy_e_pred",
-        "policy_gain",
-        "policy_ref",
-        "policy_u_c",
-        "telemetry",
-        "v_mps",
-    )
+    __slots__ = ("header", "v_mps", "omega_radps", "plan_v_mps", "plan_omega_radps", "policy_ref", "policy_e_pred", "policy_u_c", "policy_gain", "telemetry")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     V_MPS_FIELD_NUMBER: _ClassVar[int]
     OMEGA_RADPS_FIELD_NUMBER: _ClassVar[int]
@@ -196,34 +151,10 @@ class Command(_message.Message):
     policy_u_c: _containers.RepeatedScalarFieldContainer[float]
     policy_gain: _containers.RepeatedScalarFieldContainer[float]
     telemetry: Telemetry
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        v_mps: float | None = ...,
-        omega_radps: float | None = ...,
-        plan_v_mps: _Iterable[float] | None = ...,
-        plan_omega_radps: _Iterable[float] | None = ...,
-        policy_ref: _Iterable[float] | None = ...,
-        policy_e_pred: _Iterable[float] | None = ...,
-        policy_u_c: _Iterable[float] | None = ...,
-        policy_gain: _Iterable[float] | None = ...,
-        telemetry: Telemetry | _Mapping | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ..., plan_v_mps: _Optional[_Iterable[float]] = ..., plan_omega_radps: _Optional[_Iterable[float]] = ..., policy_ref: _Optional[_Iterable[float]] = ..., policy_e_pred: _Optional[_Iterable[float]] = ..., policy_u_c: _Optional[_Iterable[float]] = ..., policy_gain: _Optional[_Iterable[float]] = ..., telemetry: _Optional[_Union[Telemetry, _Mapping]] = ...) -> None: ...
 
 class AgentState(_message.Message):
-    __slots__ = (
-        "applied_omega_radps",
-        "applied_v_mps",
-        "header",
-        "mode",
-        "omega_radps",
-        "predecessor_id",
-        "prev_command_held",
-        "theta_rad",
-        "v_mps",
-        "x_m",
-        "y_m",
-    )
+    __slots__ = ("header", "x_m", "y_m", "theta_rad", "v_mps", "omega_radps", "predecessor_id", "mode", "prev_command_held", "applied_v_mps", "applied_omega_radps")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
@@ -246,23 +177,10 @@ class AgentState(_message.Message):
     prev_command_held: bool
     applied_v_mps: float
     applied_omega_radps: float
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        x_m: float | None = ...,
-        y_m: float | None = ...,
-        theta_rad: float | None = ...,
-        v_mps: float | None = ...,
-        omega_radps: float | None = ...,
-        predecessor_id: int | None = ...,
-        mode: Mode | str | None = ...,
-        prev_command_held: bool | None = ...,
-        applied_v_mps: float | None = ...,
-        applied_omega_radps: float | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ..., predecessor_id: _Optional[int] = ..., mode: _Optional[_Union[Mode, str]] = ..., prev_command_held: _Optional[bool] = ..., applied_v_mps: _Optional[float] = ..., applied_omega_radps: _Optional[float] = ...) -> None: ...
 
 class Reference(_message.Message):
-    __slots__ = ("omega_radps", "theta_rad", "v_mps", "x_m", "y_m")
+    __slots__ = ("x_m", "y_m", "theta_rad", "v_mps", "omega_radps")
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
     THETA_RAD_FIELD_NUMBER: _ClassVar[int]
@@ -273,44 +191,20 @@ class Reference(_message.Message):
     theta_rad: float
     v_mps: float
     omega_radps: float
-    def __init__(
-        self,
-        x_m: float | None = ...,
-        y_m: float | None = ...,
-        theta_rad: float | None = ...,
-        v_mps: float | None = ...,
-        omega_radps: float | None = ...,
-    ) -> None: ...
+    def __init__(self, x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., v_mps: _Optional[float] = ..., omega_radps: _Optional[float] = ...) -> None: ...
 
 class TrackingError(_message.Message):
-    __slots__ = ("thetae_rad", "xe_m", "ye_m")
+    __slots__ = ("xe_m", "ye_m", "thetae_rad")
     XE_M_FIELD_NUMBER: _ClassVar[int]
     YE_M_FIELD_NUMBER: _ClassVar[int]
     THETAE_RAD_FIELD_NUMBER: _ClassVar[int]
     xe_m: float
     ye_m: float
     thetae_rad: float
-    def __init__(
-        self, xe_m: float | None = ..., ye_m: float | None = ..., thetae_rad: float | None = ...
-    ) -> None: ...
+    def __init__(self, xe_m: _Optional[float] = ..., ye_m: _Optional[float] = ..., thetae_rad: _Optional[float] = ...) -> None: ...
 
 class Telemetry(_message.Message):
-    __slots__ = (
-        "d_hat",
-        "error",
-        "header",
-        "messages_dropped_malformed",
-        "mode",
-        "reference",
-        "solve_time_ns",
-        "solver_iterations",
-        "solver_residual",
-        "solver_status",
-        "staleness_ticks",
-        "step_time_ns",
-        "u",
-        "u_c",
-    )
+    __slots__ = ("header", "reference", "error", "u", "u_c", "d_hat", "solver_status", "solver_iterations", "solver_residual", "solve_time_ns", "step_time_ns", "mode", "staleness_ticks", "messages_dropped_malformed")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     REFERENCE_FIELD_NUMBER: _ClassVar[int]
     ERROR_FIELD_NUMBER: _ClassVar[int]
@@ -339,23 +233,7 @@ class Telemetry(_message.Message):
     mode: Mode
     staleness_ticks: int
     messages_dropped_malformed: int
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        reference: Reference | _Mapping | None = ...,
-        error: TrackingError | _Mapping | None = ...,
-        u: _Iterable[float] | None = ...,
-        u_c: _Iterable[float] | None = ...,
-        d_hat: _Iterable[float] | None = ...,
-        solver_status: SolverStatus | str | None = ...,
-        solver_iterations: int | None = ...,
-        solver_residual: float | None = ...,
-        solve_time_ns: int | None = ...,
-        step_time_ns: int | None = ...,
-        mode: Mode | str | None = ...,
-        staleness_ticks: int | None = ...,
-        messages_dropped_malformed: int | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., reference: _Optional[_Union[Reference, _Mapping]] = ..., error: _Optional[_Union[TrackingError, _Mapping]] = ..., u: _Optional[_Iterable[float]] = ..., u_c: _Optional[_Iterable[float]] = ..., d_hat: _Optional[_Iterable[float]] = ..., solver_status: _Optional[_Union[SolverStatus, str]] = ..., solver_iterations: _Optional[int] = ..., solver_residual: _Optional[float] = ..., solve_time_ns: _Optional[int] = ..., step_time_ns: _Optional[int] = ..., mode: _Optional[_Union[Mode, str]] = ..., staleness_ticks: _Optional[int] = ..., messages_dropped_malformed: _Optional[int] = ...) -> None: ...
 
 class NetworkTrace(_message.Message):
     __slots__ = ("header", "n_iterations", "n_states", "values")
@@ -367,26 +245,10 @@ class NetworkTrace(_message.Message):
     n_iterations: int
     n_states: int
     values: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        n_iterations: int | None = ...,
-        n_states: int | None = ...,
-        values: _Iterable[float] | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., n_iterations: _Optional[int] = ..., n_states: _Optional[int] = ..., values: _Optional[_Iterable[float]] = ...) -> None: ...
 
 class UavTruth(_message.Message):
-    __slots__ = (
-        "command_missed",
-        "d_omega",
-        "d_v",
-        "omega_applied_radps",
-        "theta_rad",
-        "uav_id",
-        "v_applied_mps",
-        "x_m",
-        "y_m",
-    )
+    __slots__ = ("uav_id", "x_m", "y_m", "theta_rad", "v_applied_mps", "omega_applied_radps", "d_v", "d_omega", "command_missed")
     UAV_ID_FIELD_NUMBER: _ClassVar[int]
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
@@ -405,36 +267,20 @@ class UavTruth(_message.Message):
     d_v: float
     d_omega: float
     command_missed: bool
-    def __init__(
-        self,
-        uav_id: int | None = ...,
-        x_m: float | None = ...,
-        y_m: float | None = ...,
-        theta_rad: float | None = ...,
-        v_applied_mps: float | None = ...,
-        omega_applied_radps: float | None = ...,
-        d_v: float | None = ...,
-        d_omega: float | None = ...,
-        command_missed: bool | None = ...,
-    ) -> None: ...
+    def __init__(self, uav_id: _Optional[int] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., theta_rad: _Optional[float] = ..., v_applied_mps: _Optional[float] = ..., omega_applied_radps: _Optional[float] = ..., d_v: _Optional[float] = ..., d_omega: _Optional[float] = ..., command_missed: _Optional[bool] = ...) -> None: ...
 
 class PlantState(_message.Message):
-    __slots__ = ("header", "sim_time_s", "uavs")
+    __slots__ = ("header", "uavs", "sim_time_s")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     UAVS_FIELD_NUMBER: _ClassVar[int]
     SIM_TIME_S_FIELD_NUMBER: _ClassVar[int]
     header: Header
     uavs: _containers.RepeatedCompositeFieldContainer[UavTruth]
     sim_time_s: float
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        uavs: _Iterable[UavTruth | _Mapping] | None = ...,
-        sim_time_s: float | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., uavs: _Optional[_Iterable[_Union[UavTruth, _Mapping]]] = ..., sim_time_s: _Optional[float] = ...) -> None: ...
 
 class JoinRequest(_message.Message):
-    __slots__ = ("agent_name", "header", "pid", "requested_id", "role")
+    __slots__ = ("header", "requested_id", "role", "agent_name", "pid")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     REQUESTED_ID_FIELD_NUMBER: _ClassVar[int]
     ROLE_FIELD_NUMBER: _ClassVar[int]
@@ -445,27 +291,10 @@ class JoinRequest(_message.Message):
     role: Role
     agent_name: str
     pid: int
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        requested_id: int | None = ...,
-        role: Role | str | None = ...,
-        agent_name: str | None = ...,
-        pid: int | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., requested_id: _Optional[int] = ..., role: _Optional[_Union[Role, str]] = ..., agent_name: _Optional[str] = ..., pid: _Optional[int] = ...) -> None: ...
 
 class JoinReply(_message.Message):
-    __slots__ = (
-        "accepted",
-        "header",
-        "predecessor_id",
-        "reason",
-        "role",
-        "run_id",
-        "scenario_toml",
-        "spawn",
-        "uav_id",
-    )
+    __slots__ = ("header", "accepted", "reason", "uav_id", "role", "predecessor_id", "spawn", "scenario_toml", "run_id")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     ACCEPTED_FIELD_NUMBER: _ClassVar[int]
     REASON_FIELD_NUMBER: _ClassVar[int]
@@ -484,36 +313,20 @@ class JoinReply(_message.Message):
     spawn: Pose2D
     scenario_toml: str
     run_id: str
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        accepted: bool | None = ...,
-        reason: str | None = ...,
-        uav_id: int | None = ...,
-        role: Role | str | None = ...,
-        predecessor_id: int | None = ...,
-        spawn: Pose2D | _Mapping | None = ...,
-        scenario_toml: str | None = ...,
-        run_id: str | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., accepted: _Optional[bool] = ..., reason: _Optional[str] = ..., uav_id: _Optional[int] = ..., role: _Optional[_Union[Role, str]] = ..., predecessor_id: _Optional[int] = ..., spawn: _Optional[_Union[Pose2D, _Mapping]] = ..., scenario_toml: _Optional[str] = ..., run_id: _Optional[str] = ...) -> None: ...
 
 class Link(_message.Message):
-    __slots__ = ("agent_name", "predecessor_id", "uav_id")
+    __slots__ = ("uav_id", "predecessor_id", "agent_name")
     UAV_ID_FIELD_NUMBER: _ClassVar[int]
     PREDECESSOR_ID_FIELD_NUMBER: _ClassVar[int]
     AGENT_NAME_FIELD_NUMBER: _ClassVar[int]
     uav_id: int
     predecessor_id: int
     agent_name: str
-    def __init__(
-        self,
-        uav_id: int | None = ...,
-        predecessor_id: int | None = ...,
-        agent_name: str | None = ...,
-    ) -> None: ...
+    def __init__(self, uav_id: _Optional[int] = ..., predecessor_id: _Optional[int] = ..., agent_name: _Optional[str] = ...) -> None: ...
 
 class Topology(_message.Message):
-    __slots__ = ("departed", "header", "joined", "links", "reason")
+    __slots__ = ("header", "links", "departed", "joined", "reason")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     LINKS_FIELD_NUMBER: _ClassVar[int]
     DEPARTED_FIELD_NUMBER: _ClassVar[int]
@@ -524,28 +337,10 @@ class Topology(_message.Message):
     departed: _containers.RepeatedScalarFieldContainer[int]
     joined: _containers.RepeatedScalarFieldContainer[int]
     reason: str
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        links: _Iterable[Link | _Mapping] | None = ...,
-        departed: _Iterable[int] | None = ...,
-        joined: _Iterable[int] | None = ...,
-        reason: str | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., links: _Optional[_Iterable[_Union[Link, _Mapping]]] = ..., departed: _Optional[_Iterable[int]] = ..., joined: _Optional[_Iterable[int]] = ..., reason: _Optional[str] = ...) -> None: ...
 
 class UavSummary(_message.Message):
-    __slots__ = (
-        "final_error_m",
-        "max_u_violation",
-        "rms_error_m",
-        "rms_error_second_half_m",
-        "solve_time_p50_s",
-        "solve_time_p99_s",
-        "solver_iterations_max",
-        "solver_iterations_p50",
-        "solver_iterations_p99",
-        "uav_id",
-    )
+    __slots__ = ("uav_id", "rms_error_m", "rms_error_second_half_m", "final_error_m", "max_u_violation", "solver_iterations_p50", "solver_iterations_p99", "solver_iterations_max", "solve_time_p50_s", "solve_time_p99_s")
     UAV_ID_FIELD_NUMBER: _ClassVar[int]
     RMS_ERROR_M_FIELD_NUMBER: _ClassVar[int]
     RMS_ERROR_SECOND_HALF_M_FIELD_NUMBER: _ClassVar[int]
@@ -566,32 +361,10 @@ class UavSummary(_message.Message):
     solver_iterations_max: int
     solve_time_p50_s: float
     solve_time_p99_s: float
-    def __init__(
-        self,
-        uav_id: int | None = ...,
-        rms_error_m: float | None = ...,
-        rms_error_second_half_m: float | None = ...,
-        final_error_m: float | None = ...,
-        max_u_violation: float | None = ...,
-        solver_iterations_p50: float | None = ...,
-        solver_iterations_p99: float | None = ...,
-        solver_iterations_max: int | None = ...,
-        solve_time_p50_s: float | None = ...,
-        solve_time_p99_s: float | None = ...,
-    ) -> None: ...
+    def __init__(self, uav_id: _Optional[int] = ..., rms_error_m: _Optional[float] = ..., rms_error_second_half_m: _Optional[float] = ..., final_error_m: _Optional[float] = ..., max_u_violation: _Optional[float] = ..., solver_iterations_p50: _Optional[float] = ..., solver_iterations_p99: _Optional[float] = ..., solver_iterations_max: _Optional[int] = ..., solve_time_p50_s: _Optional[float] = ..., solve_time_p99_s: _Optional[float] = ...) -> None: ...
 
 class RunSummary(_message.Message):
-    __slots__ = (
-        "command_misses",
-        "departures",
-        "header",
-        "min_separation_m",
-        "scenario",
-        "solver",
-        "ticks",
-        "uavs",
-        "wall_time_s",
-    )
+    __slots__ = ("header", "scenario", "solver", "ticks", "wall_time_s", "min_separation_m", "uavs", "command_misses", "departures")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     SCENARIO_FIELD_NUMBER: _ClassVar[int]
     SOLVER_FIELD_NUMBER: _ClassVar[int]
@@ -610,30 +383,10 @@ class RunSummary(_message.Message):
     uavs: _containers.RepeatedCompositeFieldContainer[UavSummary]
     command_misses: int
     departures: int
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        scenario: str | None = ...,
-        solver: str | None = ...,
-        ticks: int | None = ...,
-        wall_time_s: float | None = ...,
-        min_separation_m: float | None = ...,
-        uavs: _Iterable[UavSummary | _Mapping] | None = ...,
-        command_misses: int | None = ...,
-        departures: int | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., scenario: _Optional[str] = ..., solver: _Optional[str] = ..., ticks: _Optional[int] = ..., wall_time_s: _Optional[float] = ..., min_separation_m: _Optional[float] = ..., uavs: _Optional[_Iterable[_Union[UavSummary, _Mapping]]] = ..., command_misses: _Optional[int] = ..., departures: _Optional[int] = ...) -> None: ...
 
 class FaultRule(_message.Message):
-    __slots__ = (
-        "corrupted",
-        "delayed",
-        "dropped",
-        "duplicated",
-        "key_expr",
-        "partitioned",
-        "reordered",
-        "rule",
-    )
+    __slots__ = ("rule", "key_expr", "dropped", "delayed", "duplicated", "reordered", "corrupted", "partitioned")
     RULE_FIELD_NUMBER: _ClassVar[int]
     KEY_EXPR_FIELD_NUMBER: _ClassVar[int]
     DROPPED_FIELD_NUMBER: _ClassVar[int]
@@ -650,17 +403,7 @@ class FaultRule(_message.Message):
     reordered: int
     corrupted: int
     partitioned: int
-    def __init__(
-        self,
-        rule: str | None = ...,
-        key_expr: str | None = ...,
-        dropped: int | None = ...,
-        delayed: int | None = ...,
-        duplicated: int | None = ...,
-        reordered: int | None = ...,
-        corrupted: int | None = ...,
-        partitioned: int | None = ...,
-    ) -> None: ...
+    def __init__(self, rule: _Optional[str] = ..., key_expr: _Optional[str] = ..., dropped: _Optional[int] = ..., delayed: _Optional[int] = ..., duplicated: _Optional[int] = ..., reordered: _Optional[int] = ..., corrupted: _Optional[int] = ..., partitioned: _Optional[int] = ...) -> None: ...
 
 class FaultCounters(_message.Message):
     __slots__ = ("header", "rules")
@@ -668,11 +411,7 @@ class FaultCounters(_message.Message):
     RULES_FIELD_NUMBER: _ClassVar[int]
     header: Header
     rules: _containers.RepeatedCompositeFieldContainer[FaultRule]
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        rules: _Iterable[FaultRule | _Mapping] | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., rules: _Optional[_Iterable[_Union[FaultRule, _Mapping]]] = ...) -> None: ...
 
 class ScenarioInfo(_message.Message):
     __slots__ = ("header", "name", "scenario_toml", "seed")
@@ -684,10 +423,4 @@ class ScenarioInfo(_message.Message):
     name: str
     scenario_toml: str
     seed: int
-    def __init__(
-        self,
-        header: Header | _Mapping | None = ...,
-        name: str | None = ...,
-        scenario_toml: str | None = ...,
-        seed: int | None = ...,
-    ) -> None: ...
+    def __init__(self, header: _Optional[_Union[Header, _Mapping]] = ..., name: _Optional[str] = ..., scenario_toml: _Optional[str] = ..., seed: _Optional[int] = ...) -> None: ...
