@@ -413,21 +413,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     return args
 
 
-# Zenoh's runtime per process (set before zenoh is imported; an environment value wins).
-# - Plant and agents: one worker thread for the application, transmit, network and accept
-#   stages. Each received message otherwise wakes a chain of runtime threads: measured
-#   (bench/distributed.py) 30 % less CPU per message, and with 50 agent processes on 2 cores
-#   that CPU is the tick time.
-# - Every process: a receive stage of its own, with RX_WORKERS threads. Zenoh closes the TCP
-#   socket of an expired link on a receive worker, and the socket lingers (SO_LINGER, 10 s
-#   compiled in): close() blocks that thread until the unreachable peer acknowledges or 10 s
-#   pass. With the receive stage on the one worker, one follower cut off the network (iptables
-#   DROP in its namespace, tests/test_partition.py) froze every peer process: no UAV's
-#   command reached the plant for 10 s and more, and no lease expired. With its own workers, a
-#   cut peer blocks one or two of them per process and the rest of the swarm flies on. The
-#   price, measured in interleaved runs: 8-12 % more CPU per agent tick (README, Performance).
-#   16, not 8: with four peers cut at once, 3 of 15 runs failed with 8 (one the leader frozen,
-#   141 commands late), none of 6 with 16; 4, 8 and 16 cost the same.
+# Zenoh's runtime per process (an environment value wins): RX_WORKERS receive workers of its own,
+# so a peer cut off the network cannot freeze it (docs/design.md#zenoh-runtime-and-receive-workers).
 RX_WORKERS = 16
 _RX = f"rx: (worker_threads: {RX_WORKERS})"
 # Plant and agents: the other stages on the one application worker.

@@ -1,10 +1,13 @@
-"""The kernels compiled ahead of time (swarm.runtime.jit): same results as numba's JIT, no numba in the
-process, clear errors for a bad setting. The suite builds the module in conftest."""
+"""The kernels compiled ahead of time (swarm.runtime.jit): same results as numba's JIT, no numba in
+the process, one-line errors for a bad setting or a failed build, a failed build remembered until
+its inputs change, progress while building. The suite builds the module in conftest."""
 
 from __future__ import annotations
 
 import ast
+import io
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from swarm import cli
 from swarm.processes.launcher import swarm_cmd
 from swarm.runtime import jit
 
@@ -65,7 +69,7 @@ def test_an_aot_process_never_imports_numba(built):
     # network solve), then a controller flying a UAV integrated by the plant's kernel.
     code = """
 import sys, numpy as np
-import swarm.agents.agent, plant.plant
+import swarm.agents.agent, swarm.plant.plant
 from swarm import config
 from swarm.runtime import jit
 from swarm.control import pilot
@@ -73,7 +77,7 @@ from swarm.sim import faulted as simnet
 from swarm.control.controller import Controller
 from swarm.model.unicycle import rk4_step_all
 from swarm.model.reference import trajectory_of
-agents.agent.warm_up(None)
+swarm.agents.agent.warm_up(None)
 sc = config.load("paper")
 ctrl = Controller(sc)
 states = np.array(sc.fleet.initial_poses[:1], dtype=float)
@@ -105,7 +109,7 @@ def _kernels_called_from_python() -> set[str]:
     agents/, plant/), found in the sources."""
     kernels, called = set(), set()
     sources = [ast.parse(p.read_text()) for d in ("swarm", "agents", "plant")
-               for p in (ROOT / d).glob("*.py")]  # fmt: skip
+               for p in (ROOT / d).rglob("*.py")]  # fmt: skip
 
     def is_kernel(node: ast.AST) -> bool:
         return isinstance(node, ast.FunctionDef) and any(
@@ -127,7 +131,7 @@ def _kernels_called_from_python() -> set[str]:
 
 def test_every_kernel_python_calls_is_exported():
     # An agent under AOT calls only exported kernels, or it would import numba after all.
-    for name in ("model", "errors", "mpc", "qp", "dnn", "pdnn", "solvers"):
+    for name in jit.KERNEL_MODULES:
         __import__(f"swarm.{name}")
     exported = {function for _, function, _ in jit.exported().values()}
     called = _kernels_called_from_python()
@@ -146,16 +150,182 @@ def test_a_bad_setting_is_a_clear_cli_error():
     assert "SWARM_KERNELS='fast': allowed values are auto, jit, aot" in done.stderr
 
 
-def test_aot_that_cannot_be_built_is_an_error_and_auto_falls_back_to_the_jit(tmp_path):
+def _one_error_line(stderr: str) -> str:
+    assert "Traceback" not in stderr, stderr
+    errors = [line for line in stderr.splitlines() if line.startswith("swarm: error:")]
+    assert len(errors) == 1, stderr
+    return errors[0]
+
+
+def test_a_build_that_fails_is_one_line_naming_the_cause_and_exit_2(tmp_path):
+    # A real failure of the build process: the module's directory cannot be made.
     (tmp_path / "file").write_text("not a directory")
     env = {"SWARM_KERNELS_DIR": str(tmp_path / "file" / "kernels")}
-    done = _cli({**env, "SWARM_KERNELS": "aot"}, "sim", "paper", "--no-record")
-    assert done.returncode == 2, done.stderr
-    assert "building the AOT kernels failed" in done.stderr
-    done = _cli({**env, "SWARM_KERNELS": "auto"}, "sim", "paper", "--no-record",
-                "--set", "scenario.duration_s=5")  # fmt: skip
+    for kernels, args in (
+        ("auto", ("kernels", "build")),
+        ("aot", ("sim", "paper", "--no-record")),
+        ("aot", ("up", "paper", "--no-record")),
+    ):
+        done = _cli({**env, "SWARM_KERNELS": kernels}, *args)
+        assert done.returncode == 2, (args, done.stderr)
+        line = _one_error_line(done.stderr)
+        assert line.startswith("swarm: error: building the AOT kernels failed: NotADirectory")
+        assert "Not a directory" in line
+
+
+def test_auto_falls_back_to_the_jit_when_the_build_fails(tmp_path):
+    (tmp_path / "file").write_text("not a directory")
+    env = {"SWARM_KERNELS_DIR": str(tmp_path / "file" / "kernels"), "SWARM_KERNELS": "auto"}
+    done = _cli(env, "sim", "paper", "--no-record", "--quiet", "--set", "scenario.duration_s=5")
     assert done.returncode == 0, done.stderr
-    assert "running numba's JIT instead" in done.stderr and "ticks 10" in done.stdout
+    assert "Traceback" not in done.stderr
+    (warning,) = [line for line in done.stderr.splitlines() if "warning" in line]
+    assert "running numba's JIT instead" in warning and "`swarm kernels build`" in warning
+
+
+# Stand-ins for the build process (``python -m swarm.runtime.jit``), fast: one that fails as a
+# missing C header makes pycc fail, one that "builds" an empty module where the real one goes.
+FAILING_BUILD = """
+import sys
+print("Traceback (most recent call last):", file=sys.stderr)
+print("/tmp/x/modulemixin.c:1:10: fatal error: Python.h: No such file or directory",
+      file=sys.stderr)
+print("compilation terminated.", file=sys.stderr)
+sys.exit("distutils.errors.CompileError: command '/usr/bin/gcc' failed with exit code 1")
+"""
+SUCCEEDING_BUILD = """
+from swarm.runtime import jit
+path = jit.module_path()
+path.parent.mkdir(parents=True, exist_ok=True)
+path.write_bytes(b"")
+print(path)
+"""
+COMPILER_ERROR = "modulemixin.c:1:10: fatal error: Python.h: No such file or directory"
+
+
+@pytest.fixture
+def kernels_dir(monkeypatch, tmp_path) -> Path:
+    """A private SWARM_KERNELS_DIR, SWARM_KERNELS=auto."""
+    monkeypatch.setenv("SWARM_KERNELS_DIR", str(tmp_path / "kernels"))
+    monkeypatch.setenv("SWARM_KERNELS", "auto")
+    return tmp_path / "kernels"
+
+
+def _fake_build(monkeypatch, tmp_path: Path, script: str) -> Path:
+    """Build with ``python -c script`` from now on; returns the file counting its runs."""
+    runs = tmp_path / "runs"
+    runs.write_text("")
+    code = f"open({str(runs)!r}, 'a').write('x')\n{script}"
+    monkeypatch.setattr(jit, "_build_command", lambda workdir: [sys.executable, "-c", code])
+    return runs
+
+
+def test_a_compiler_error_is_one_line_and_remembered_until_the_sources_change(
+    kernels_dir, monkeypatch, tmp_path, capsys
+):
+    runs = _fake_build(monkeypatch, tmp_path, FAILING_BUILD)
+    assert cli.main(["kernels", "build"]) == 2
+    line = _one_error_line(capsys.readouterr().err)
+    assert line == (
+        f"swarm: error: building the AOT kernels failed: {COMPILER_ERROR} "
+        f"(log: {jit.marker_path()})"
+    )
+    assert jit.marker_path().parent == kernels_dir
+    assert jit.failed_build() == COMPILER_ERROR
+    assert "compilation terminated." in jit.marker_path().read_text()  # the log is kept
+    assert runs.read_text() == "x"
+    assert cli.main(["kernels", "status"]) == 0
+    assert f"its last build failed: {COMPILER_ERROR}" in capsys.readouterr().out
+
+    # Remembered: `swarm sim` under auto runs the JIT, says so in one line, builds nothing.
+    assert jit.ensure_built() is None
+    notice = capsys.readouterr().err
+    assert notice.count("\n") == 1 and COMPILER_ERROR in notice
+    assert "retry with `swarm kernels build`" in notice
+    assert runs.read_text() == "x"
+    # Under aot a missing module stays an error, one line, without another build.
+    monkeypatch.setenv("SWARM_KERNELS", "aot")
+    with pytest.raises(jit.KernelError, match="swarm kernels build") as error:
+        jit.ensure_built()
+    assert "\n" not in str(error.value) and runs.read_text() == "x"
+    monkeypatch.setenv("SWARM_KERNELS", "auto")
+
+    # Other sources (or numba, numpy, Python): another hash, the marker no longer applies.
+    old_marker = jit.marker_path()
+    real = Path.read_bytes
+    monkeypatch.setattr(
+        Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "mpc.py" else b"")
+    )
+    assert jit.marker_path() != old_marker and jit.failed_build() is None
+    assert jit.ensure_built() is None  # built again (and failed again)
+    assert runs.read_text() == "xx" and jit.failed_build() == COMPILER_ERROR
+
+
+def test_without_a_c_compiler_the_failure_is_remembered_and_only_swarm_kernels_build_retries(
+    tmp_path,
+):
+    # A real build that fails, fast: no C compiler (numba's pycc looks for it first).
+    env = {"SWARM_KERNELS_DIR": str(tmp_path), "SWARM_KERNELS": "auto", "CC": "/no/such/cc"}
+    done = _cli(env, "kernels", "build")
+    assert done.returncode == 2, done.stderr
+    marker = jit.marker_path(tmp_path)
+    assert _one_error_line(done.stderr) == (
+        "swarm: error: building the AOT kernels failed: RuntimeError: Attempted to compile AOT "
+        f"function without the compiler used by `numpy.distutils` present. (log: {marker})"
+    )
+    written = marker.stat().st_mtime_ns
+
+    # `swarm sim` does not build again: the JIT, one line saying so and how to retry. (A build
+    # would print its start line, and rewrite the marker, this one failing in ~2 s.)
+    done = _cli(env, "sim", "paper", "--no-record", "--quiet", "--set", "scenario.duration_s=5")
+    assert done.returncode == 0, done.stderr
+    notices = [line for line in done.stderr.splitlines() if line.startswith("swarm:")]
+    assert notices == [
+        "swarm: running numba's JIT: the kernels failed to compile ahead of time (RuntimeError: "
+        "Attempted to compile AOT function without the compiler used by `numpy.distutils` "
+        "present.); retry with `swarm kernels build`"
+    ], done.stderr
+    assert sorted(tmp_path.iterdir()) == [marker] and marker.stat().st_mtime_ns == written
+
+    # `swarm kernels build` always retries (and fails again here: the marker is rewritten).
+    done = _cli(env, "kernels", "build")
+    assert done.returncode == 2 and "compiling the kernels ahead of time" in done.stderr
+    assert marker.stat().st_mtime_ns != written
+
+
+def test_swarm_kernels_build_retries_and_a_success_clears_the_failure(
+    kernels_dir, monkeypatch, tmp_path, capsys
+):
+    kernels_dir.mkdir()
+    jit.marker_path().write_text("fatal error: an old failure\n")
+    runs = _fake_build(monkeypatch, tmp_path, SUCCEEDING_BUILD)
+    assert cli.main(["kernels", "build"]) == 0
+    assert runs.read_text() == "x" and not jit.marker_path().exists()
+    out = capsys.readouterr()
+    assert out.out == f"{jit.module_path()}\n"
+    # Progress in a log or a pipe: a start line and a finish line with the duration, plain.
+    assert re.fullmatch(
+        r"swarm: compiling the kernels ahead of time into \S+\.so \(~1 min\)\n"
+        r"swarm: kernels compiled in \d+\.\d s\n",
+        out.err,
+    ), out.err
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_a_build_shows_an_elapsed_seconds_counter_on_a_terminal(kernels_dir, monkeypatch, tmp_path):
+    _fake_build(monkeypatch, tmp_path, "import time; time.sleep(1.5)\n" + SUCCEEDING_BUILD)
+    term = _Terminal()
+    jit.build_in_subprocess(stream=term)
+    text = term.getvalue()
+    first, rest = text.split("\n", 1)
+    assert first.startswith("swarm: compiling the kernels ahead of time into ")
+    seconds = re.findall(r"\rswarm: compiling the kernels [-|/\\] (\d+) s", rest)
+    assert {"0", "1"} <= set(seconds), text  # counting up, rewritten in place
+    assert re.search(r"\r\x1b\[Kswarm: kernels compiled in \d+\.\d s\n$", rest), text
 
 
 def test_kernels_status_names_the_module_and_what_runs(built):
@@ -169,7 +339,7 @@ def test_the_module_is_named_by_its_sources_and_looked_for_in_the_cache_dir(monk
     assert path.parent == tmp_path and path.name.startswith(jit.module_name())
     real = Path.read_bytes
     monkeypatch.setattr(
-        Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "dnn.py" else b"")
+        Path, "read_bytes", lambda p: real(p) + (b"#" if p.name == "dual.py" else b"")
     )
     assert jit.module_name() != path.name.split(".")[0]  # an edited kernel: another module
 
@@ -178,7 +348,7 @@ def test_only_swarm_jit_imports_numba():
     # A kernel decorated with numba's own njit would load LLVM into every agent under AOT.
     offenders = []
     for d in ("swarm", "agents", "plant"):
-        for path in (ROOT / d).glob("*.py"):
+        for path in (ROOT / d).rglob("*.py"):
             if path.name == "jit.py":
                 continue
             for node in ast.walk(ast.parse(path.read_text())):

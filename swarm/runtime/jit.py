@@ -23,6 +23,7 @@ is compiled by numba on its first call.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.machinery
 import importlib.metadata
@@ -204,10 +205,12 @@ def njit(export: str | None = None, **options) -> Callable[[Callable], Callable]
     return decorate
 
 
-def build(verbose: bool = False) -> Path:
-    """Compile every exported kernel into the AOT module at :func:`module_path` (≈ 25 s on 2
-    cores), in this process, which must run the JIT (``SWARM_KERNELS=jit``); returns its path.
-    Written under a temporary name and renamed: concurrent builds never load a torn file."""
+def build(verbose: bool = False, workdir: Path | None = None) -> Path:
+    """Compile every exported kernel into the AOT module at :func:`module_path` (≈ 35-45 s of
+    one core's time), in this process, which must run the JIT (``SWARM_KERNELS=jit``); returns
+    its path. Written under a temporary name and renamed: concurrent builds never load a torn
+    file. ``workdir``: where every temporary file goes (pycc's, the C compiler's), for a caller
+    that deletes it even if this process is killed; it must be on the module's file system."""
     if active_mode() != "jit":
         raise KernelError(
             "build the AOT kernels in a process that runs the JIT (SWARM_KERNELS=jit)"
@@ -222,7 +225,10 @@ def build(verbose: bool = False) -> Path:
     final = module_path()
     final.parent.mkdir(parents=True, exist_ok=True)
     name = module_name()
-    with tempfile.TemporaryDirectory(dir=final.parent, prefix=".build-") as tmp:
+    if workdir is not None:
+        workdir.mkdir(exist_ok=True)
+        tempfile.tempdir = os.environ["TMPDIR"] = str(workdir)
+    with tempfile.TemporaryDirectory(dir=workdir or final.parent, prefix=".build-") as tmp:
         cc = CC(name)
         cc.output_dir = tmp
         cc.verbose = verbose
@@ -243,19 +249,30 @@ def exported() -> dict[str, tuple[str, str, str]]:
     return dict(_exports)
 
 
-def _build_command() -> list[str]:
-    """The command that builds the module (tests replace it)."""
-    return [sys.executable, "-m", "swarm.runtime.jit"]
+def _build_command(workdir: Path) -> list[str]:
+    """The command that builds the module, its temporary files in ``workdir`` (tests replace
+    it)."""
+    return [sys.executable, "-m", "swarm.runtime.jit", str(workdir)]
+
+
+# A Python exception's first line, as a traceback ends: "RuntimeError: ...", "a.b.CompileError".
+_EXCEPTION = re.compile(r"[A-Za-z_][\w.]*(Error|Exception|Exit|Interrupt)\b(:.*)?")
 
 
 def _cause(log: str) -> str:
-    """One line naming why a build failed: the compiler's last error line, else the log's
-    last line (a Python exception's)."""
+    """One line naming why a build failed: the compiler's last error line (gcc, clang, ld),
+    else the exception that ended the build (its first line: numba's messages go on with
+    advice), else the log's last line."""
     lines = [line.strip() for line in log.splitlines() if line.strip()]
     if not lines:
         return "no output"
-    errors = [line for line in lines if re.search(r"\berror\b:", line)]  # gcc, clang, ld
-    cause = re.sub(r"^\S*/", "", errors[-1]) if errors else lines[-1]
+    errors = [line for line in lines if re.search(r"\berror\b:", line)]
+    exceptions = [line for line in lines if _EXCEPTION.fullmatch(line)]
+    if errors:
+        cause = re.sub(r"^\S*/", "", errors[-1])  # the compiler's path to the source: noise
+    else:
+        cause = exceptions[-1] if exceptions else lines[-1]
+        cause = re.sub(r"(?<=\.)\s+[^.]*:$", "", cause)  # "... present. If using conda try:"
     return cause if len(cause) <= 300 else cause[:297] + "..."
 
 
@@ -301,6 +318,19 @@ def _remember(marker: Path, cause: str, log: str) -> bool:
         return False
 
 
+def _stop(proc) -> None:
+    """End a build process: SIGINT first, so that it deletes its temporary directory."""
+    import signal
+    import subprocess
+
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
 def build_in_subprocess(
     directory: Path | None = None, timeout_s: float = 1800.0, stream: TextIO | None = None
 ) -> Path:
@@ -308,6 +338,7 @@ def build_in_subprocess(
     module already); returns the module's path. Always builds, even after a remembered
     failure; a failure is remembered (:func:`marker_path`), a success clears it. Progress goes
     to ``stream`` (default stderr). Raises :class:`KernelError` with a one-line message."""
+    import shutil
     import subprocess
     import tempfile
 
@@ -320,10 +351,17 @@ def build_in_subprocess(
     stream.write(f"swarm: compiling the kernels ahead of time into {target} (~1 min)\n")
     stream.flush()
     ticker = _Ticker(stream)
-    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+    # Deleted here whatever happens to the build: a killed build leaves no .o files behind.
+    workdir = target.with_name(f".build-{os.getpid()}-{time.monotonic_ns()}")
+    with (
+        tempfile.TemporaryFile("w+") as out,
+        tempfile.TemporaryFile("w+") as err,
+        contextlib.ExitStack() as cleanup,
+    ):
+        cleanup.callback(shutil.rmtree, workdir, ignore_errors=True)
         try:
             proc = subprocess.Popen(
-                _build_command(), env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
+                _build_command(workdir), env=env, stdin=subprocess.DEVNULL, stdout=out, stderr=err,
                 text=True,
             )  # fmt: skip
         except OSError as exc:
@@ -336,12 +374,10 @@ def build_in_subprocess(
                     proc.wait(timeout=0.25)
                 except subprocess.TimeoutExpired:
                     if ticker.elapsed() > timeout_s:
-                        proc.kill()
-                        proc.wait()
+                        _stop(proc)
                         failure = f"took over {timeout_s:.0f} s"
         except BaseException:  # Ctrl-C: no build survives, nothing is remembered
-            proc.kill()
-            proc.wait()
+            _stop(proc)
             ticker.done(ok=False)
             raise
         out.seek(0)
@@ -403,4 +439,4 @@ if (
     # this __main__.
     from swarm.runtime import jit as _jit
 
-    print(_jit.build())
+    print(_jit.build(workdir=Path(sys.argv[1]) if len(sys.argv) > 1 else None))
