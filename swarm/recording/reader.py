@@ -25,11 +25,11 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.decoder import DecoderFactory
 
 from swarm.recording.writer import (
-    _KNOWN_CLASSES,
-    _MAGIC,
-    _MAX_RECORD_BYTES,
     DEFAULT_CHUNK_SIZE,
-    _version,
+    KNOWN_CLASSES,
+    MAX_RECORD_BYTES,
+    MCAP_MAGIC,
+    package_version,
 )
 
 # --- reading ------------------------------------------------------------------------------------
@@ -51,15 +51,15 @@ class _Scan:
         self.chunks = 0
 
     def records(self) -> Iterator[Any]:
-        if self._f.read(len(_MAGIC)) != _MAGIC:
+        if self._f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise ValueError("not an MCAP file (bad magic)")
-        self.good_end = len(_MAGIC)
+        self.good_end = len(MCAP_MAGIC)
         while True:
             head = self._f.read(9)
             if len(head) < 9:
                 return
             opcode, length = struct.unpack("<BQ", head)
-            if length > _MAX_RECORD_BYTES:
+            if length > MAX_RECORD_BYTES:
                 return
             body = self._f.read(length)
             if len(body) < length:
@@ -73,8 +73,8 @@ class _Scan:
             self.good_end += 9 + length
             yield from parsed
             if opcode == Opcode.FOOTER:
-                if self._f.read(len(_MAGIC)) == _MAGIC:
-                    self.good_end += len(_MAGIC)
+                if self._f.read(len(MCAP_MAGIC)) == MCAP_MAGIC:
+                    self.good_end += len(MCAP_MAGIC)
                     self.complete = True
                 return
 
@@ -116,8 +116,8 @@ class _Decoders:
                 or schema.encoding != SchemaEncoding.Protobuf
             ):
                 decoder = bytes
-            elif schema.name in _KNOWN_CLASSES:
-                decoder = _KNOWN_CLASSES[schema.name].FromString
+            elif schema.name in KNOWN_CLASSES:
+                decoder = KNOWN_CLASSES[schema.name].FromString
             else:
                 decoder = self._factory.decoder_for(channel.message_encoding, schema) or bytes
             self._by_channel[channel.id] = decoder
@@ -236,7 +236,7 @@ def _copy_readable(src: Path, dst: Path, chunk_size: int) -> tuple[_Scan, int]:
     with open(src, "rb") as f, open(dst, "wb") as out:
         scan = _Scan(f)
         writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        writer.start(profile="", library=f"swarm/{_version('swarm')} recover")
+        writer.start(profile="", library=f"swarm/{package_version('swarm')} recover")
         for record in scan.records():
             if isinstance(record, McapMessage):
                 new_id = channel_ids.get(record.channel_id)

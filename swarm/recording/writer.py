@@ -69,9 +69,9 @@ METADATA_NAME: Final = "swarm"
 TF_TOPIC: Final = "/tf"
 """Topic of the world -> uav<id> `foxglove.FrameTransform`s (one per Measurement)."""
 
-_MAGIC: Final = b"\x89MCAP0\r\n"
+MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
 # Upper bound for one record; a larger length field is corruption, not data.
-_MAX_RECORD_BYTES: Final = 1 << 31
+MAX_RECORD_BYTES: Final = 1 << 31
 # Size of a Message record's fixed part (opcode, length, channel id, sequence, two times).
 _MESSAGE_OVERHEAD: Final = 1 + 8 + 2 + 4 + 8 + 8
 
@@ -82,7 +82,7 @@ _COMPRESSION: Final = {
 }
 
 # Classes used to decode known schemas (others are built from the file's FileDescriptorSet).
-_KNOWN_CLASSES: Final[dict[str, type[Message]]] = {
+KNOWN_CLASSES: Final[dict[str, type[Message]]] = {
     cls.DESCRIPTOR.full_name: cls
     for cls in (*sm.MESSAGE_CLASSES, sm.PoseInFrame, sm.FrameTransform)
 }
@@ -101,7 +101,7 @@ def state_pose_topic(uav_id: int) -> str:
 # --- metadata -----------------------------------------------------------------------------------
 
 
-def _version(dist: str) -> str:
+def package_version(dist: str) -> str:
     try:
         return importlib.metadata.version(dist)
     except importlib.metadata.PackageNotFoundError:
@@ -133,11 +133,11 @@ def default_metadata() -> dict[str, str]:
         "git_commit": _git_commit(),
         "created_unix_ns": str(time.time_ns()),
         "python": sys.version.split()[0],
-        "swarm": _version("swarm"),
-        "protobuf": _version("protobuf"),
-        "mcap": _version("mcap"),
-        "mcap-protobuf-support": _version("mcap-protobuf-support"),
-        "foxglove-schemas-protobuf": _version("foxglove-schemas-protobuf"),
+        "swarm": package_version("swarm"),
+        "protobuf": package_version("protobuf"),
+        "mcap": package_version("mcap"),
+        "mcap-protobuf-support": package_version("mcap-protobuf-support"),
+        "foxglove-schemas-protobuf": package_version("foxglove-schemas-protobuf"),
     }
 
 
@@ -216,7 +216,7 @@ class McapRecorder:
             self._writer = Writer(
                 self._file, chunk_size=1 << 62, compression=_COMPRESSION[compression]
             )
-            self._writer.start(profile="", library=f"swarm/{_version('swarm')}")
+            self._writer.start(profile="", library=f"swarm/{package_version('swarm')}")
             md = default_metadata()
             md.update({str(k): str(v) for k, v in metadata.items()})
             self._writer.add_metadata(METADATA_NAME, md)

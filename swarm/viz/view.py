@@ -8,7 +8,12 @@ Entities (timelines `tick` (sequence) and `sim_time` (duration, s)):
   inputs (paper Figs 7, 10), `/disturbance/{v,omega}/uav<id>/{d,d_hat}`,
   `/solver/{iterations,residual,solve_time_ms}/uav<id>`;
 - `/network/state<j>` the network's state trajectory of one tick on the `nn_iteration`
-  timeline (paper Fig 9).
+  timeline (paper Fig 9), and on `sim_time` within that tick (iteration i of n at
+  t_k + i dt / n), so the tab has data on the timeline the viewer opens on.
+
+The blueprint opens the viewer on `sim_time` (`TIMELINE`) and draws the map y-up (x east,
+y north, as the paper's figures): Rerun's 2-D views are y-down unless told otherwise, so the
+map view's axes are set to Right-Up-Back and `/map` carries the same `ViewCoordinates`.
 
 `log_recording` sends a whole recording in bulk (`rr.send_columns`); `LiveViz` logs message by
 message while a swarm runs (`swarm record --viewer`).
@@ -22,9 +27,11 @@ import rerun.blueprint as rrb
 
 from swarm.wire import messages as msg
 
-__all__ = ["APP_ID", "LiveViz", "blueprint", "log_recording"]
+__all__ = ["APP_ID", "MAP_AXES", "TIMELINE", "LiveViz", "blueprint", "log_recording"]
 
 APP_ID = "swarm"
+TIMELINE = "sim_time"  # the timeline the viewer opens on (not `nn_iteration`: Fig 9's alone)
+MAP_AXES = rr.components.ViewCoordinates.RUB  # x right (east), y up (north)
 
 _PALETTE = np.array(
     [
@@ -47,7 +54,10 @@ def blueprint() -> rrb.Blueprint:
 
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="/map", name="Map"),
+            rrb.Spatial2DView(
+                origin="/map", name="Map",
+                spatial_information=rrb.SpatialInformation.from_fields(axes=MAP_AXES),
+            ),
             rrb.Tabs(
                 rrb.Vertical(
                     ts("/errors/xe", "x_e [m]"), ts("/errors/ye", "y_e [m]"),
@@ -70,14 +80,15 @@ def blueprint() -> rrb.Blueprint:
             ),
             column_shares=[1, 1],
         ),
+        rrb.TimePanel(timeline=TIMELINE),
         collapse_panels=False,
     )  # fmt: skip
 
 
 def _times(ticks: np.ndarray, dt: float) -> list:
     return [
+        rr.TimeColumn(TIMELINE, duration=ticks.astype(np.float64) * dt),
         rr.TimeColumn("tick", sequence=ticks.astype(np.int64)),
-        rr.TimeColumn("sim_time", duration=ticks.astype(np.float64) * dt),
     ]
 
 
@@ -116,7 +127,7 @@ def log_recording(rec) -> None:
     pose = rec.pose if kp and np.isfinite(rec.pose[..., 0]).any() else rec.meas
     pticks = np.arange(pose.shape[0])
     _static_names(rec)
-    rr.log("/", rr.ViewCoordinates.RIGHT_HAND_Y_UP, static=True)
+    rr.log("/map", rr.ViewCoordinates(MAP_AXES), static=True)
     # reference path: the leader's (first UAV's) reference positions
     if rec.uav_ids:
         ref = rec.ref[:, 0, :2]
@@ -167,10 +178,16 @@ def log_recording(rec) -> None:
         _series(f"/solver/solve_time_ms/uav{uid}", ticks, dt, rec.solve_time_s[:, j] * 1e3)
     _log_links(rec, pose, dt)
     if rec.trace is not None and rec.trace.size:
-        it = np.arange(rec.trace.shape[0], dtype=np.int64)
+        n_it = rec.trace.shape[0]
+        it = np.arange(n_it, dtype=np.int64)
+        t_k = (rec.trace_tick or 0) * dt
+        indexes = [
+            rr.TimeColumn("nn_iteration", sequence=it),
+            rr.TimeColumn(TIMELINE, duration=t_k + it * (dt / max(n_it, 1))),
+        ]
         for s in range(rec.trace.shape[1]):
             rr.send_columns(
-                f"/network/state{s}", indexes=[rr.TimeColumn("nn_iteration", sequence=it)],
+                f"/network/state{s}", indexes=indexes,
                 columns=rr.Scalars.columns(scalars=rec.trace[:, s]),
             )  # fmt: skip
 
@@ -241,12 +258,13 @@ class LiveViz:
             self.stream.connect_grpc(url, default_blueprint=bp)
         elif spawn:
             self.stream.spawn(default_blueprint=bp)
+        self.stream.log("/map", rr.ViewCoordinates(MAP_AXES), static=True)
         self._index: dict[int, int] = {}
         self._paths: dict[int, list[np.ndarray]] = {}
 
     def _time(self, header) -> None:
+        self.stream.set_time(TIMELINE, duration=header.stamp_ns * 1e-9)
         self.stream.set_time("tick", sequence=int(header.tick))
-        self.stream.set_time("sim_time", duration=header.stamp_ns * 1e-9)
 
     def _color(self, uid: int) -> list[int]:
         return color(self._index.setdefault(uid, len(self._index)))
