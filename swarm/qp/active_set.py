@@ -141,7 +141,8 @@ def try_polish(P, q, G, h, lb, ub, L, bhat, Dn, dn, s, rvar, rsgn, weight, act, 
     primal-dual active-set step would (drop rows with a negative multiplier, add rows the
     equality solution violates; if only a dependent row of the set is violated, swap it
     in by :func:`dependent_swap`) and tried again, at most ``npass`` sets in all; each
-    set is remembered so that no set is ever factorised twice in one solve.
+    set is remembered so that no set is ever factorised twice in one solve. A numerically
+    zero row (rsgn 2: Dₙ = 0, dₙ = +inf) is never violated, so it never enters a set.
     """
     res = np.inf
     for p in range(npass):

@@ -17,6 +17,7 @@ import daqp
 import numpy as np
 
 from swarm.qp.problem import (
+    ZERO_ROW_REL,
     QPResult,
     QPStatus,
     check_vector,
@@ -31,6 +32,18 @@ __all__ = ["DaqpSolver", "OsqpSolver", "solve_daqp", "solve_osqp"]
 _DAQP_OPTIMAL = (1, 2)
 _DAQP_INFEASIBLE = -1
 _DAQP_ITERLIMIT = -4
+_DAQP_NONCONVEX = -5  # P not positive definite (setup flag)
+
+
+def _daqp_status(flag: int) -> QPStatus:
+    """Status of a failed daqp setup or solve (the networks' INVALID_INPUT for a P that is
+    not SPD). daqp's own infeasibility flag is kept: after the tol-scaled presolve of
+    _ExactBase it only comes from daqp's active-set iterations."""
+    return {
+        _DAQP_INFEASIBLE: QPStatus.PRIMAL_INFEASIBLE,
+        _DAQP_ITERLIMIT: QPStatus.MAX_ITER,
+        _DAQP_NONCONVEX: QPStatus.INVALID_INPUT,
+    }.get(int(flag), QPStatus.NUMERICAL_ERROR)
 
 
 class _ExactBase:
@@ -52,6 +65,7 @@ class _ExactBase:
         self._lb = np.full(self.n, -np.inf)
         self._ub = np.full(self.n, np.inf)
         self._work = np.zeros(self.n)
+        self._null = np.zeros(self.m, dtype=bool)
         self._ready = False
 
     def _load(self, P, q, G, h, lb, ub) -> None:  # shapes as in swarm.qp.problem.validate_qp
@@ -64,7 +78,38 @@ class _ExactBase:
         self._h[:] = h
         self._lb[:] = lb
         self._ub[:] = ub
+        # Numerically zero rows of G (the networks' test, swarm.qp.workspace.build_rows, on
+        # the unwhitened rows): dropped, or infeasible by _presolve_infeasible.
+        nrm = np.linalg.norm(self._G, axis=1) if self.m else np.zeros(0)
+        big = float(nrm.max(initial=0.0))
+        self._null = ~(nrm > max(ZERO_ROW_REL * big, 1e-290))
         self._ready = True
+
+    def _presolve_infeasible(self) -> bool:
+        """The networks' presolve tests, tol-scaled (swarm.qp.problem.feas_threshold): a
+        numerically zero row with h_r < −thr, or lb_i > ub_i + thr. Smaller crossings are
+        round-off: the row is dropped (_rows_h), the bounds act as [ub_i, lb_i] (_box)."""
+        # = swarm.qp.problem.feas_threshold (numpy here: no JIT compile in AOT processes)
+        fin = np.concatenate([self._h, self._lb, self._ub])
+        fin = np.abs(fin[np.isfinite(fin)])
+        thr = self.tol * max(1.0, float(fin.max(initial=0.0)))
+        if self._null.any() and bool((self._h[self._null] < -thr).any()):
+            return True
+        return bool((self._lb - self._ub > thr).any())
+
+    def _rows_h(self) -> np.ndarray:
+        """h with the numerically zero rows removed (+inf)."""
+        return np.where(self._null, np.inf, self._h) if self._null.any() else self._h
+
+    def _box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bounds with round-off crossings lb_i > ub_i read as [ub_i, lb_i]."""
+        return np.minimum(self._lb, self._ub), np.maximum(self._lb, self._ub)
+
+    def _infeasible_result(self, t0: int) -> QPResult:
+        nan_n = np.full(self.n, np.nan)
+        return QPResult(nan_n, QPStatus.PRIMAL_INFEASIBLE, 0, np.inf, np.nan,
+                        np.full(self.m, np.nan), nan_n.copy(), nan_n.copy(),
+                        (time.perf_counter_ns() - t0) * 1e-9)  # fmt: skip
 
     def _store(self, P, q, h, lb, ub) -> None:
         if P is not None:
@@ -113,9 +158,8 @@ class DaqpSolver(_ExactBase):
 
     def _bounds(self) -> None:
         n = self.n
-        self._bu[:n] = self._ub
-        self._bu[n:] = self._h
-        self._bl[:n] = self._lb
+        self._bl[:n], self._bu[:n] = self._box()
+        self._bu[n:] = self._rows_h()
         self._bl[n:] = -np.inf
 
     def setup(
@@ -130,13 +174,20 @@ class DaqpSolver(_ExactBase):
         """Load the QP (shapes as in swarm.qp.problem.validate_qp) and build daqp's workspace."""
         self._load(P, q, G, h, lb, ub)
         self._bounds()
+        self._setup_flag = self._daqp_setup()
+
+    def _daqp_setup(self) -> int:
+        """(Re)build daqp's model from the stored data; daqp's setup flag (< 0: failed,
+        e.g. -1 when its own presolve finds an infeasible bound; the model is then not
+        usable and the next solve sets it up again instead of raising)."""
         self._model = daqp.Model()
         flag, _ = self._model.setup(self._P, self._q, self._G, self._bu, self._bl)
-        if self.max_iter is not None:
-            self._model.settings = {"iter_limit": int(self.max_iter)}
-        # primal feasibility well inside tol, so the certificate is not decided by round-off
-        self._model.settings = {"primal_tol": min(1e-6, 0.01 * self.tol)}
-        self._setup_flag = flag
+        if flag >= 0:
+            if self.max_iter is not None:
+                self._model.settings = {"iter_limit": int(self.max_iter)}
+            # primal feasibility well inside tol, so the certificate is not decided by round-off
+            self._model.settings = {"primal_tol": min(1e-6, 0.01 * self.tol)}
+        return int(flag)
 
     def update(
         self,
@@ -157,7 +208,7 @@ class DaqpSolver(_ExactBase):
             self._bounds()
             kw["bupper"] = self._bu
             kw["blower"] = self._bl
-        if kw:
+        if kw and self._setup_flag >= 0:
             self._model.update(**kw)
 
     def solve(self, y0: np.ndarray | None = None) -> QPResult:
@@ -165,6 +216,13 @@ class DaqpSolver(_ExactBase):
         t0 = time.perf_counter_ns()
         if not self._ready:
             raise RuntimeError("exact: call setup() before solve()")
+        if self._presolve_infeasible():
+            return self._infeasible_result(t0)
+        if self._setup_flag < 0:
+            self._setup_flag = self._daqp_setup()
+            if self._setup_flag < 0:
+                return self._finish(False, _daqp_status(self._setup_flag), None, None, None,
+                                    None, 0, t0)  # fmt: skip
         if y0 is not None:
             y0 = check_vector("y0", y0, self.m, "(m,)")
             self._sense[:] = 0
@@ -177,13 +235,7 @@ class DaqpSolver(_ExactBase):
         yub = np.maximum(lam[:n], 0.0)
         ylb = np.maximum(-lam[:n], 0.0)
         y = np.maximum(lam[n:], 0.0)
-        fail = (
-            QPStatus.PRIMAL_INFEASIBLE
-            if flag == _DAQP_INFEASIBLE
-            else QPStatus.MAX_ITER
-            if flag == _DAQP_ITERLIMIT
-            else QPStatus.NUMERICAL_ERROR
-        )
+        fail = _daqp_status(flag)
         x = np.asarray(x, dtype=float)
         return self._finish(
             flag in _DAQP_OPTIMAL, fail, x, y, ylb, yub, int(info["iterations"]), t0
@@ -235,9 +287,10 @@ class OsqpSolver(_ExactBase):
         self._load(P, q, G, h, lb, ub)
         a = self._sparse.csc_matrix(np.vstack([self._G, np.eye(self.n)]))
         self._prob = osqp.OSQP()
+        lo, hi = self._box()  # OSQP rejects l > u even by round-off
         self._prob.setup(
-            self._p_csc(), self._q, a, np.concatenate([np.full(self.m, -np.inf), self._lb]),
-            np.concatenate([self._h, self._ub]), eps_abs=self.eps, eps_rel=self.eps,
+            self._p_csc(), self._q, a, np.concatenate([np.full(self.m, -np.inf), lo]),
+            np.concatenate([self._rows_h(), hi]), eps_abs=self.eps, eps_rel=self.eps,
             polishing=True, verbose=False,
             max_iter=int(self.max_iter) if self.max_iter is not None else 200000,
         )  # fmt: skip
@@ -258,8 +311,9 @@ class OsqpSolver(_ExactBase):
         if q is not None:
             kw["q"] = self._q
         if h is not None or lb is not None or ub is not None:
-            kw["l"] = np.concatenate([np.full(self.m, -np.inf), self._lb])
-            kw["u"] = np.concatenate([self._h, self._ub])
+            lo, hi = self._box()
+            kw["l"] = np.concatenate([np.full(self.m, -np.inf), lo])
+            kw["u"] = np.concatenate([self._rows_h(), hi])
         if kw:
             self._prob.update(**kw)
 
@@ -268,6 +322,8 @@ class OsqpSolver(_ExactBase):
         t0 = time.perf_counter_ns()
         if self._prob is None:
             raise RuntimeError("osqp: call setup() before solve()")
+        if self._presolve_infeasible():
+            return self._infeasible_result(t0)
         if y0 is not None:
             y0 = check_vector("y0", y0, self.m, "(m,)")
             yfull = np.concatenate([y0, np.zeros(self.n)])

@@ -22,6 +22,8 @@ QP (maths §5-6): min ½xᵀPx + qᵀx s.t. Gx <= h, lb <= x <= ub, P ≻ 0.
 A result is SOLVED only when :func:`swarm.qp.problem.kkt_residual_nb` of the returned (x, y, y_lb,
 y_ub) is <= tol; otherwise MAX_ITER (or PRIMAL_INFEASIBLE when a Farkas direction proves
 that no feasible point exists within a huge ball, or INVALID_INPUT / NUMERICAL_ERROR).
+Every presolve / infeasibility test is tol-scaled (swarm.qp.problem.feas_threshold): a
+numerically zero row with h_r = −2.8e-17 is round-off, dropped, not a proof.
 
 The kernels run on the workspace of swarm.qp.workspace (one float64 and one int64 array per
 solver). The pdnn backend (swarm/pdnn.py) reuses the rows, polish and certificate kernels.
@@ -41,6 +43,7 @@ from swarm.qp.problem import (
     SOLVED,
     QPResult,
     bwd_solve,
+    feas_threshold,
     kkt_residual_nb,
     objective_nb,
 )
@@ -113,19 +116,26 @@ def sweep(Dn, dn, s, mu, z, R, n, omega):
 
 
 @njit(cache=True)
-def farkas_infeasible(Dn, dn, mu, musnap, z, bhat, R, n, w):
+def farkas_infeasible(Dn, dn, s, mu, musnap, z, bhat, R, n, w, thr):
     """PRIMAL_INFEASIBLE test on the multiplier growth v = max(μ − μ_snap, 0) >= 0.
 
-    For any feasible ẑ, vᵀDₙẑ <= vᵀdₙ, hence ‖ẑ‖∞ >= −vᵀdₙ / ‖Dₙᵀv‖₁. When that lower
-    bound exceeds 1e8 · (1 + ‖ẑ_k‖∞ + ‖b̂‖∞) no reasonable feasible point exists.
+    For any ẑ, vᵀ(Dₙẑ − dₙ) >= −vᵀdₙ − ‖Dₙᵀv‖₁‖ẑ‖∞, and the left side is at most
+    (max_r of row r's violation in original units) · Σ v_r / s_r. So when
+    −vᵀdₙ > X ‖Dₙᵀv‖₁ + thr Σ v_r / s_r with X = 1e8 · (1 + ‖ẑ_k‖∞ + ‖b̂‖∞), every point
+    of the ball ‖ẑ‖∞ <= X violates some row by more than thr (>= tol, see
+    :func:`swarm.qp.problem.feas_threshold`): no reasonable point is feasible even to
+    the certificate's tolerance. Without the thr term, two rows crossing by round-off
+    (Dₙᵀv = 0, vᵀdₙ = −1e-17 v) would be "proved" infeasible.
     """
     c = 0.0
+    sv = 0.0
     for j in range(n):
         w[j] = 0.0
     for r in range(R):
         v = mu[r] - musnap[r]
         if v > 0.0:
             c += v * dn[r]
+            sv += v / s[r]
             for j in range(n):
                 w[j] += v * Dn[r, j]
     if not c < 0.0:
@@ -135,7 +145,7 @@ def farkas_infeasible(Dn, dn, mu, musnap, z, bhat, R, n, w):
     for j in range(n):
         nw += abs(w[j])
         scale = max(scale, 1.0 + abs(z[j]) + abs(bhat[j]))
-    return -c > 1e8 * scale * nw
+    return -c > 1e8 * scale * nw + thr * sv
 
 
 @njit(cache=True, inline="always")
@@ -173,7 +183,7 @@ def _dnn_solve(fw, iw):
     iw[I_POLISH] = 0
     info[F_RES] = np.inf
     info[F_OBJ] = np.nan
-    st = prepare(P, q, G, h, lb, ub, L, bhat, iw, n)
+    st = prepare(P, q, G, h, lb, ub, L, bhat, iw, n, tol)
     if st >= 0:
         fail_outputs(x, y, ylb, yub, ywarm, n, m)
         return st
@@ -209,7 +219,7 @@ def _dnn_network(fw, iw, n, m, tol, omega, max_iter, use_polish, polish_k, npass
     rvar, rsgn, act, act_prev, sel, tried, pat = int_views(iw, n, m)
     ensure_rows(G, h, lb, ub, L, iw, n, m, Dn, s, dn, rvar, rsgn, pat, tmp, ywarm)
     R = iw[I_R]
-    if has_impossible_row(Dn, dn, rsgn, R, n):
+    if has_impossible_row(h, lb, ub, rvar, rsgn, R, tol):
         fail_outputs(x, y, ylb, yub, ywarm, n, m)
         return INFEASIBLE
     # State from the warm multipliers (original units, clipped to >= 0): μ = y · s.
@@ -219,6 +229,7 @@ def _dnn_network(fw, iw, n, m, tol, omega, max_iter, use_polish, polish_k, npass
         musnap[r] = mu[r]
         act_prev[r] = 1 if mu[r] > 0.0 else 0
     z_from_mu(bhat, Dn, mu, R, n, z)
+    thr = feas_threshold(h, lb, ub, tol)  # the Farkas test's tolerance (original units)
     status = MAX_ITER
     stable = 0
     ntried = 0
@@ -267,7 +278,7 @@ def _dnn_network(fw, iw, n, m, tol, omega, max_iter, use_polish, polish_k, npass
                     status = SOLVED
                     break
         if it % 16 == 0:
-            if farkas_infeasible(Dn, dn, mu, musnap, z, bhat, R, n, w):
+            if farkas_infeasible(Dn, dn, s, mu, musnap, z, bhat, R, n, w, thr):
                 status = INFEASIBLE
                 break
             for r in range(R):

@@ -18,6 +18,8 @@ slack) is positive, once unchanged for K = 3 iterations, are polished exactly wi
 same certified, corrected polish as the dual network (swarm.qp.dual.try_polish) and the result
 kept only if its full KKT residual is <= tol. ``polish=False`` is the plain network of the
 paper. SOLVED is only reported with residual <= tol (original coordinates).
+PRIMAL_INFEASIBLE only comes from the tol-scaled presolve tests shared with the dual
+network (a numerically zero row with h_r < −thr, lb_i > ub_i + thr).
 
 The network converges slowly on ill-conditioned active sets (maths §6: p99 ≈ 1,300, worst
 ≈ 22,000 iterations on the paper scenario); it is kept for fidelity to the paper and for
@@ -120,13 +122,13 @@ def pdnn_kernel(fw, iw, traj):
     iw[I_POLISH] = 0
     info[F_RES] = np.inf
     info[F_OBJ] = np.nan
-    st = prepare(P, q, G, h, lb, ub, L, bhat, iw, n)
+    st = prepare(P, q, G, h, lb, ub, L, bhat, iw, n, tol)
     if st >= 0:
         fail_outputs(x, y, ylb, yub, ywarm, n, m)
         return st
     ensure_rows(G, h, lb, ub, L, iw, n, m, Dn, s, dn, rvar, rsgn, pat, tmp, ywarm)
     R = iw[I_R]
-    if has_impossible_row(Dn, dn, rsgn, R, n):
+    if has_impossible_row(h, lb, ub, rvar, rsgn, R, tol):
         fail_outputs(x, y, ylb, yub, ywarm, n, m)
         return INFEASIBLE
     # κ bounds the original-coordinate residual by the scaled one: stationarity maps by L,

@@ -77,7 +77,8 @@ class QPResult:
     residual (module docstring). objective : ½xᵀPx + qᵀx. solve_time_s : wall time [s].
     trajectory : pdnn with record_trajectory only: (k, n + m) network states [x; λ] in
     original coordinates, row 0 the initial state, k = iterations + 1 (+ 1 if the polish
-    finished: its solution is appended).
+    finished: its solution is appended). y_eq : (p,) free-sign multipliers of A x = b when
+    the QP has equality rows (swarm.qp.solvers.solve_qp's A, b), else None.
     """
 
     x: np.ndarray
@@ -90,6 +91,7 @@ class QPResult:
     y_ub: np.ndarray
     solve_time_s: float
     trajectory: np.ndarray | None = None
+    y_eq: np.ndarray | None = None
 
     @property
     def solved(self) -> bool:
@@ -100,7 +102,7 @@ class QPResult:
 _SLOT_SETTERS = tuple(
     QPResult.__dict__[f].__set__
     for f in ("x", "status", "iterations", "residual", "objective", "y", "y_lb", "y_ub",
-              "solve_time_s", "trajectory")
+              "solve_time_s", "trajectory", "y_eq")
 )  # fmt: skip
 
 
@@ -115,6 +117,7 @@ def make_result(
     y_ub: np.ndarray,
     solve_time_s: float,
     trajectory: np.ndarray | None = None,
+    y_eq: np.ndarray | None = None,
 ) -> QPResult:
     """QPResult(...) without the frozen-dataclass __init__ (≈ 0.6 µs instead of 1.3 µs on
     the MPC hot path); the instance is the same frozen, slotted object."""
@@ -130,6 +133,7 @@ def make_result(
     s[7](r, y_ub)
     s[8](r, solve_time_s)
     s[9](r, trajectory)
+    s[10](r, y_eq)
     return r
 
 
@@ -256,11 +260,17 @@ def kkt_residual(
     y: np.ndarray | None,
     y_lb: np.ndarray | None,
     y_ub: np.ndarray | None,
+    *,
+    A: np.ndarray | None = None,
+    b: np.ndarray | None = None,
+    y_eq: np.ndarray | None = None,
 ) -> float:
     """∞-norm KKT natural residual (module docstring) in the given coordinates.
 
     P (n, n), q (n,), G (m, n), h (m,), lb/ub (n,) as in :func:`validate_qp`; x (n,);
     y (m,) row multipliers; y_lb, y_ub (n,) bound multipliers (None = zeros).
+    With equality rows A (p, n) x = b (p,) and their free multipliers y_eq (p,) (None =
+    zeros), stationarity gains Aᵀy_eq and the residual A x − b joins the vector.
     Returns inf if any input is NaN.
     """
     P, q, G, h, lb, ub = validate_qp(P, q, G, h, lb, ub)
@@ -270,6 +280,13 @@ def kkt_residual(
     y_lb = np.zeros(n) if y_lb is None else _as_float_array("y_lb", y_lb, (n,), "(n,)")
     y_ub = np.zeros(n) if y_ub is None else _as_float_array("y_ub", y_ub, (n,), "(n,)")
     parts = [P @ x + q + G.T @ y - y_lb + y_ub]
+    if A is not None:
+        A = np.asarray(A, dtype=np.float64).reshape(-1, n)
+        b = _as_float_array("b", b, (A.shape[0],), "(p,)")
+        ye = np.zeros(A.shape[0]) if y_eq is None else _as_float_array(
+            "y_eq", y_eq, (A.shape[0],), "(p,)")  # fmt: skip
+        parts[0] = parts[0] + A.T @ ye
+        parts.append(A @ x - b)
     with np.errstate(invalid="ignore"):
         parts.append(np.minimum(y, h - G @ x))
         parts.append(np.minimum(y_lb, x - lb))
@@ -417,9 +434,42 @@ def bwd_solve(L, b, out, n):
         out[i] = a / L[i, i]
 
 
+# A row of G whose (whitened) norm is at most ZERO_ROW_REL times the largest row norm of
+# the QP is numerically zero: cancellation noise (~1e-16 relative) must not become a
+# constraint with a random direction. Such a row is dropped, or proves infeasibility.
+ZERO_ROW_REL = 1e-14
+
+
 @njit(cache=True)
-def check_data(P, q, G, h, lb, ub, check_matrices):
-    """Value checks (shapes were checked in Python): returns -1 if fine, else a status."""
+def feas_threshold(h, lb, ub, tol):
+    """Slack below which a presolve test may call the QP infeasible: tol·max(1, |h|∞, |lb|∞,
+    |ub|∞) over finite entries.
+
+    It is >= tol, so an infeasibility reported on it (0ᵀx <= h_r with h_r < −thr, lb_i >
+    ub_i + thr) is one that no x meets within the certificate's tol; and it grows with
+    the data because the round-off in h, lb, ub does (h_r = −2.8e-17 is 0, not < 0).
+    """
+    a = 1.0
+    for r in range(h.shape[0]):
+        v = abs(h[r])
+        if v > a and v < np.inf:
+            a = v
+    for i in range(lb.shape[0]):
+        v = abs(lb[i])
+        if v > a and v < np.inf:
+            a = v
+        v = abs(ub[i])
+        if v > a and v < np.inf:
+            a = v
+    return tol * a
+
+
+@njit(cache=True)
+def check_data(P, q, G, h, lb, ub, check_matrices, tol):
+    """Value checks (shapes were checked in Python): returns -1 if fine, else a status.
+
+    lb_i > ub_i is INFEASIBLE only beyond :func:`feas_threshold` (tol-scaled); a crossing
+    by round-off is a fixed variable, which the bound rows treat as [ub_i, lb_i]."""
     n = q.shape[0]
     m = h.shape[0]
     if check_matrices:
@@ -440,9 +490,15 @@ def check_data(P, q, G, h, lb, ub, check_matrices):
     for r in range(m):
         if h[r] != h[r]:
             return INVALID
+    thr = -1.0  # computed only if some bounds cross
     for i in range(n):
-        if lb[i] > ub[i] or lb[i] == np.inf or ub[i] == -np.inf:
+        if lb[i] == np.inf or ub[i] == -np.inf:
             return INFEASIBLE
+        if lb[i] > ub[i]:
+            if thr < 0.0:
+                thr = feas_threshold(h, lb, ub, tol)
+            if lb[i] - ub[i] > thr:
+                return INFEASIBLE
     for r in range(m):
         if h[r] == -np.inf:
             return INFEASIBLE

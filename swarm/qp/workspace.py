@@ -25,11 +25,13 @@ import numpy as np
 from swarm.qp.problem import (
     INVALID,
     STATUS_BY_CODE,
+    ZERO_ROW_REL,
     QPResult,
     bwd_solve,
     check_data,
     check_vector,
     cholesky,
+    feas_threshold,
     fwd_solve,
     make_result,
     validate_qp,
@@ -126,8 +128,10 @@ def int_views(iw, n, m):
 def build_rows(G, lb, ub, L, Dn, s, rvar, rsgn, pattern, tmp, n, m):
     """§6b.1: rows of D = [G; I_ub; −I_lb] L⁻ᵀ (finite bounds only), scaled to unit norm.
 
-    Returns the row count R. A zero row of G keeps Dₙ = 0 and s = 1 (the caller rejects
-    it when h < 0). rvar/rsgn record each row's source (G row, or bound variable and side).
+    Returns the row count R. rvar/rsgn record each row's source (G row with rsgn 0, or
+    bound variable and side ±1). A G row whose norm is numerically zero (<= ZERO_ROW_REL ·
+    the largest row norm, or 0) gets rsgn = 2, Dₙ = 0, s = 1 and dₙ = +inf: it never
+    activates, and :func:`has_impossible_row` rejects it only when h is below −threshold.
     """
     R = 0
     for r in range(m):
@@ -136,10 +140,9 @@ def build_rows(G, lb, ub, L, Dn, s, rvar, rsgn, pattern, tmp, n, m):
         for j in range(n):
             nr += tmp[j] * tmp[j]
         nr = np.sqrt(nr)
-        sc = 1.0 / nr if nr > 0.0 else 0.0
         for j in range(n):
-            Dn[R, j] = tmp[j] * sc
-        s[R] = nr if nr > 0.0 else 1.0
+            Dn[R, j] = tmp[j]  # scaled below, once the largest row norm is known
+        s[R] = nr
         rvar[R] = r
         rsgn[R] = 0
         R += 1
@@ -164,6 +167,22 @@ def build_rows(G, lb, ub, L, Dn, s, rvar, rsgn, pattern, tmp, n, m):
             rvar[R] = i
             rsgn[R] = sgn
             R += 1
+    big = 0.0
+    for r in range(R):
+        if s[r] > big:
+            big = s[r]
+    cut = max(ZERO_ROW_REL * big, 1e-290)  # 1e-290: 1/nr and h/nr stay finite
+    for r in range(m):
+        nr = s[r]
+        if nr > cut:
+            sc = 1.0 / nr
+            for j in range(n):
+                Dn[r, j] = Dn[r, j] * sc
+        else:
+            for j in range(n):
+                Dn[r, j] = 0.0
+            s[r] = 1.0
+            rsgn[r] = 2
     return R
 
 
@@ -180,15 +199,22 @@ def pattern_changed(lb, ub, pattern, n):
 
 @njit(cache=True)
 def fill_dn(h, lb, ub, s, rvar, rsgn, dn, R):
-    """Scaled right-hand sides dₙ = d / s (+inf rows stay +inf and never activate)."""
+    """Scaled right-hand sides dₙ = d / s (+inf rows stay +inf and never activate).
+
+    A numerically zero G row (rsgn 2) gets +inf. Bounds crossed by round-off (lb_i > ub_i
+    within the threshold of check_data) act as [ub_i, lb_i]: max/min are the identity
+    when lb_i <= ub_i."""
     for r in range(R):
         sg = rsgn[r]
+        i = rvar[r]
         if sg == 0:
-            dn[r] = h[rvar[r]] / s[r]
+            dn[r] = h[i] / s[r]
         elif sg == 1:
-            dn[r] = ub[rvar[r]] / s[r]
+            dn[r] = max(ub[i], lb[i]) / s[r]
+        elif sg == -1:
+            dn[r] = -min(lb[i], ub[i]) / s[r]
         else:
-            dn[r] = -lb[rvar[r]] / s[r]
+            dn[r] = np.inf
 
 
 @njit(cache=True)
@@ -212,21 +238,22 @@ def unscale(L, z, mu, s, rvar, rsgn, R, n, m, x, y, ylb, yub):
         yub[i] = 0.0
     for r in range(R):
         v = mu[r] / s[r]
-        if rsgn[r] == 0:
-            y[rvar[r]] = v
-        elif rsgn[r] == 1:
+        if rsgn[r] == 1:
             yub[rvar[r]] = v
-        else:
+        elif rsgn[r] == -1:
             ylb[rvar[r]] = v
+        else:  # G row (rsgn 0, or 2: numerically zero)
+            y[rvar[r]] = v
 
 
 @njit(cache=True)
-def prepare(P, q, G, h, lb, ub, L, bhat, iw, n):
+def prepare(P, q, G, h, lb, ub, L, bhat, iw, n, tol):
     """Value checks, Cholesky (only if P changed) and b̂ = L⁻¹q.
 
-    Returns -1 if ready, else a final status code.
+    Returns -1 if ready, else a final status code (tol: the certificate tolerance, which
+    scales the lb > ub test of check_data).
     """
-    st = check_data(P, q, G, h, lb, ub, iw[I_CHOL_OK] == 0)
+    st = check_data(P, q, G, h, lb, ub, iw[I_CHOL_OK] == 0, tol)
     if st >= 0:
         return st
     if iw[I_CHOL_OK] == 0:
@@ -253,16 +280,16 @@ def ensure_rows(G, h, lb, ub, L, iw, n, m, Dn, s, dn, rvar, rsgn, pat, tmp, ywar
 
 
 @njit(cache=True)
-def has_impossible_row(Dn, dn, rsgn, R, n):
-    """True if some row reads 0ᵀx <= h with h < 0 (a zero row of G)."""
+def has_impossible_row(h, lb, ub, rvar, rsgn, R, tol):
+    """True if a numerically zero row of G (rsgn 2) reads 0ᵀx <= h_r with h_r < −thr,
+    thr = :func:`swarm.qp.problem.feas_threshold` (>= tol: no x meets it within tol).
+    A row with −thr <= h_r < 0 (round-off, e.g. −2.8e-17) is satisfied and ignored."""
+    thr = -1.0  # computed only if needed
     for r in range(R):
-        if rsgn[r] == 0 and dn[r] < 0.0:
-            zero = True
-            for j in range(n):
-                if Dn[r, j] != 0.0:
-                    zero = False
-                    break
-            if zero:
+        if rsgn[r] == 2 and h[rvar[r]] < 0.0:
+            if thr < 0.0:
+                thr = feas_threshold(h, lb, ub, tol)
+            if h[rvar[r]] < -thr:
                 return True
     return False
 
