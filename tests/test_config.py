@@ -80,5 +80,5 @@ def test_replace_validates_and_records_the_replaced_sections():
     assert four.fleet.count == 4
     assert config.loads(four.source_toml).fleet.count == 4  # what a recording keeps
     assert config.with_overrides(four, ["scenario.seed=3"]).fleet.count == 4
-    with pytest.raises(config.ConfigError, match="fleet.count"):
+    with pytest.raises(config.ConfigError, match=r"fleet\.count"):
         config.replace(sc, fleet=dataclasses.replace(sc.fleet, count=0))

@@ -26,7 +26,8 @@ def test_reference_is_the_state_of_tick_k_minus_d():
     r = buf.reference(9)
     assert r.source_tick == 6 and r.predicted_ticks == 0
     assert np.allclose(r.ref, _states([6])[6])
-    assert buf.reference(1).source_tick == 0  # before tick D: the oldest state received
+    r = buf.reference(1)  # before tick D: tick 0's state run back 2 samples (maths §2)
+    assert r.source_tick == 0 and r.predicted_ticks == 0
 
 
 def test_missing_state_is_dead_reckoned_exactly_on_an_arc():
@@ -138,8 +139,27 @@ def test_upcoming_gives_the_received_references_of_the_next_ticks_in_a_row():
     buf = PredecessorBuffer(3, 0.5)
     for t in (0, 1, 2, 3, 5, 6):
         buf.push(t, np.array([float(t), 0.0, 0.0, 1.0, 0.0]))
-    # tick k's reference is the state of k - 3 (0 before tick 3)
+    # tick k's reference is the state of k - 3 (before tick 3: tick 0's run back at 1 m/s)
     assert [s[0] for s in buf.upcoming(4, 4)] == [2.0, 3.0]  # ticks 5, 6; 4 is missing
-    assert [s[0] for s in buf.upcoming(0, 4)] == [0.0, 0.0, 0.0, 1.0]  # ticks 1..4
+    assert [s[0] for s in buf.upcoming(0, 4)] == [-1.0, -0.5, 0.0, 1.0]  # ticks 1..4
     assert [s[0] for s in buf.upcoming(7, 2)] == [5.0, 6.0]
     assert buf.upcoming(9, 3) == []
+
+
+def test_start_up_history_without_tick_0_runs_the_first_state_back_to_tick_0_first():
+    """Tick 0's state lost: the first one received (tick 2) is run back along its arc to tick
+    0, then straight along that heading; it counts as dead-reckoned over the 2 samples."""
+    for cls in (PredecessorBuffer, BridgingBuffer):
+        buf = cls(3, DT)
+        buf.push(2, _states([2])[2])
+        r = buf.reference(1)  # wants tick -2
+        s0 = _states([0])[0]  # the arc back to tick 0: the origin, heading 0, speeds (V, W)
+        assert r.source_tick == 2 and r.predicted_ticks == 2
+        assert np.allclose(r.ref, [-2 * DT * V, 0.0, 0.0, V, 0.0], atol=1e-9), (cls, r.ref, s0)
+        assert buf.upcoming(0, 3) == []  # the preview waits for tick 0's state
+
+
+def test_start_up_history_uses_a_given_cruise_speed():
+    buf = PredecessorBuffer(3, DT, cruise_mps=10.0)
+    buf.push(0, np.array([5.0, 1.0, math.pi / 2, 20.0, 0.3]))
+    assert np.allclose(buf.reference(0).ref, [5.0, 1.0 - 3 * DT * 10.0, math.pi / 2, 10.0, 0.0])

@@ -6,7 +6,9 @@ The paper's Table 1 per sample k, with the corrections of docs/paper-corrections
   3. QP of eq 15-18 for x_tilde = [e(k); u(k-1)], solved by the network (eq 20-23);
   4. u(k) = u(k-1) + du*(k) (eq 19), u_c = u + K_d d_hat (eq 6, 25);
   5. (v, omega) = (v_r cos(theta_e) - u_c1, omega_r - u_c2), saturated to the vehicle's
-     envelope; the observer is advanced with the input actually applied (eq 28).
+     envelope; the observer is advanced with the input actually applied, u_c after the
+     saturation (eq 28: its B_bar multiplies what the plant receives), and u(k-1) of the next
+     step is u(k), the MPC's own input: the compensation is never part of u(k-1).
 
 Far from the reference (beyond ``approach.enter_m``), where the model linearised at zero error
 no longer holds, the controller flies a nonlinear tracking law instead of steps 3-5 until the
@@ -14,10 +16,12 @@ error is small again (:mod:`swarm.control.approach`); the MPC then resumes from 
 
 The observer's advance over sample k is made at the start of step k + 1, when the plant may
 have said that it applied another command over that sample (ours was lost or late, and it
-held an older one): the observer and u(k-1) then use the input really applied. Feeding them
-the command we only *meant* to apply makes each held command look like a disturbance step,
-which the observer (pole 0.5) and the MPC amplify into a divergent oscillation (measured with
-20 % of the commands dropped).
+held an older one): eq 28 is then driven by the u_c really applied, and u(k-1) becomes the
+MPC input that gives it, u_c - u_d (that sample's compensation taken out, as in step 5).
+Feeding them the command we only *meant* to apply makes each held command look like a
+disturbance step, which the observer (pole 0.5) and the MPC amplify into a divergent
+oscillation (measured with 20 % of the commands dropped). Without a lost command the loop is
+exactly steps 1-5 (tests/test_observer_loop.py).
 
 With each command the controller also sends a **policy** for the next ticks whose references
 it already knows (:meth:`Controller._policy`, :class:`swarm.control.command_hold.PolicySample`): its
@@ -348,8 +352,9 @@ class Controller:
         estimate does not change), the error the MPC predicts for it (e rolled forward with
         the model and the input flown plus d_hat: the disturbance it compensates), the
         reference of that tick and the law's gain there (:meth:`policy_gain`). The plant flies
-        it when the command of tick k+j is missing (:func:`swarm.control.command_hold.policy_command`);
-        the roll-outs are :func:`swarm.control.kernels.post_step_nb`'s (``out``).
+        it when the command of tick k+j is missing
+        (:func:`swarm.control.command_hold.policy_command`); the roll-outs are
+        :func:`swarm.control.kernels.post_step_nb`'s (``out``).
 
         Why: the plan alone is open loop over the lost sample; this feeds back the pose the
         plant sees. Measured on paper-disturbed with 20 % of the commands lost: 1.03-1.09x the

@@ -3,6 +3,10 @@
 UAV i at tick k tracks UAV i-1's broadcast state (x, y, theta, v, omega) of tick k - D.
 The buffer also bridges lost messages: a missing state is dead-reckoned from the nearest
 earlier one with its commanded speeds (the unicycle's closed form, eq 1).
+
+Before tick D the predecessor has no broadcast of tick k - D: its history is its first state
+flown backwards along its heading at the cruise speed (:func:`startup_history`), so that the
+reference moves on from tick 0 and does not step at k = D.
 """
 
 from __future__ import annotations
@@ -30,12 +34,34 @@ class BufferedReference:
 EVICT_BATCH = 32
 
 
+def startup_history(first: np.ndarray, ticks_back: int, dt_s: float, v_mps: float) -> np.ndarray:
+    """The predecessor's state (5,) ``ticks_back`` samples before its ``first`` broadcast
+    (5,), before the run began: flown backwards along its first heading at ``v_mps`` (straight,
+    turn rate 0), pose - ticks_back * dt_s * v_mps * (cos theta, sin theta), speeds (v_mps, 0).
+
+    Holding the first state instead (the reference standing still for D ticks, then moving)
+    pulled a follower onto its predecessor: 11.6 m closest approach with five UAVs on the
+    paper's circle, 23.45 m with this history (measured, tests/test_startup.py)."""
+    th = float(first[2])
+    back = int(ticks_back) * float(dt_s) * float(v_mps)
+    return np.array([first[0] - back * np.cos(th), first[1] - back * np.sin(th), th, v_mps, 0.0])
+
+
 class PredecessorBuffer:
     """The last ``capacity`` broadcast states of one predecessor (up to ``EVICT_BATCH`` more),
     keyed by tick."""
 
-    def __init__(self, time_gap_ticks: int, dt_s: float, capacity: int = 256) -> None:
+    def __init__(
+        self,
+        time_gap_ticks: int,
+        dt_s: float,
+        capacity: int = 256,
+        cruise_mps: float | None = None,
+    ) -> None:
+        """``cruise_mps``: the speed of the start-up history (:func:`startup_history`); None:
+        the speed of the predecessor's first broadcast (its command of tick 0)."""
         self.gap = int(time_gap_ticks)
+        self.cruise_mps = None if cruise_mps is None else float(cruise_mps)
         self.dt_s = float(dt_s)
         self.capacity = max(int(capacity), self.gap + 2)
         self._states: dict[int, np.ndarray] = {}
@@ -83,28 +109,35 @@ class PredecessorBuffer:
         as they were received: the states of wanted_tick(k+1), wanted_tick(k+2), .."""
         st, rows = self._states, []
         for j in range(int(k) + 1 - self.gap, int(k) + 1 - self.gap + int(n)):
-            s = st.get(j if j > 0 else 0)
+            # before tick 0: the start-up history, once tick 0's state is here
+            s = st.get(j) if j >= 0 else (self._history(st[0], -j) if 0 in st else None)
             if s is None:
                 break
             rows.append(s)
         return rows
 
+    def _history(self, s0: np.ndarray, ticks_back: int) -> np.ndarray:
+        """The start-up history ``ticks_back`` samples before the state of tick 0, ``s0``."""
+        v = float(s0[3]) if self.cruise_mps is None else self.cruise_mps
+        return startup_history(s0, ticks_back, self.dt_s, v)
+
     def wanted_tick(self, k: int) -> int:
-        """The tick whose state is the reference at tick k: k - D, or 0 before tick D."""
+        """The tick whose state the reference at tick k needs: k - D, or 0 before tick D (the
+        start-up history is run back from tick 0's state)."""
         return max(int(k) - self.gap, 0)
 
     def reference(self, k: int) -> BufferedReference | None:
         """Reference for tick k, dead-reckoned if its state is missing; None if empty."""
         if not self._states:
             return None
+        if int(k) < self.gap:  # before tick D: the predecessor's history before tick 0
+            return self._startup_reference(int(k) - self.gap)
         j = self.wanted_tick(k)
         if j in self._states:
             return BufferedReference(self._states[j], j, 0)
         earlier = [t for t in self._states if t < j]
         if not earlier:
             first = min(self._states)
-            if j >= first:  # before tick D: the oldest state received (maths §2)
-                return BufferedReference(self._states[first], first, 0)
             # Joined or re-linked mid-run: the first broadcast is newer than tick k - D. Run it
             # back along its arc rather than chase the predecessor's current pose (that closes
             # the time gap: 3 m separation measured on a rejoin).
@@ -117,6 +150,18 @@ class PredecessorBuffer:
         pose = unicycle_exact(s[:3], s[3], s[4], (j - j0) * self.dt_s)
         ref = np.array([pose[0], pose[1], wrap_angle(pose[2]), s[3], s[4]])
         return BufferedReference(ref, j0, j - j0)
+
+    def _startup_reference(self, j: int) -> BufferedReference:
+        """The reference of tick j = k - D < 0 (k < D): the state of tick 0 run back -j samples
+        (:func:`startup_history`). Tick 0's state is received as a rule; if it was lost, it is
+        the first state received run back to tick 0 along its arc (as for a mid-run link) and
+        counts as dead-reckoned over those samples."""
+        first = min(self._states)
+        s0 = self._states[first]
+        if first > 0:
+            pose = unicycle_exact(s0[:3], s0[3], s0[4], -first * self.dt_s)
+            s0 = np.array([pose[0], pose[1], wrap_angle(pose[2]), s0[3], s0[4]])
+        return BufferedReference(self._history(s0, -j), first, max(first, 0))
 
 
 MAX_BRIDGE_TICKS = 8  # 4 s at the paper's dt; longer: plain dead reckoning (safe mode by then)
