@@ -17,8 +17,9 @@ plan and the policy):
   the policy roll-outs.
 
 The controller's state lives in one float array ``cs`` (layout ``C_*``), the fixed parameters
-in ``par`` (``P_*``), the step's outputs in ``out`` (``O_*``); :class:`swarm.control.controller.Controller`
-owns them and reads its attributes through views of ``cs``.
+in ``par`` (``P_*``), the step's outputs in ``out`` (``O_*``);
+:class:`swarm.control.controller.Controller` owns them and reads its attributes through views
+of ``cs``.
 
 Pure python + numba: no zenoh, rerun or mcap import here.
 """
