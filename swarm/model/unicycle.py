@@ -1,7 +1,9 @@
 """Unicycle vehicle (paper eq 1) and the plant's RK4 integrator (maths §1).
 
-State ``s = (x, y, theta)`` [m, m, rad], input ``(v, omega)`` [m/s, rad/s] held
-constant over one sample (zero-order hold). Pure numpy/numba.
+State ``s = (x, y, theta)`` [m, m, rad], input ``(v, omega)`` [m/s, rad/s]: either constant
+over one sample (:func:`rk4_step_all`) or given at every RK4 stage time
+(:func:`rk4_step_all_staged`: the command is held, the disturbance added to it varies with t).
+Pure numpy/numba.
 """
 
 from __future__ import annotations
@@ -44,6 +46,46 @@ def rk4_step_all(states, v, w, dt_s, substeps):
     h = dt_s / substeps
     for i in range(states.shape[0]):
         x, y, th = _rk4_unicycle(states[i, 0], states[i, 1], states[i, 2], v[i], w[i], h, substeps)
+        states[i, 0] = x
+        states[i, 1] = y
+        states[i, 2] = wrap_angle(th)
+
+
+@njit(cache=True)
+def _rk4_unicycle_staged(x, y, th, v, w, h, substeps):
+    for j in range(substeps):
+        # Classical RK4 of eq 1 with time-varying inputs: (v, w)[2j] at the sub-step's start,
+        # [2j + 1] at its midpoint (stages 2 and 3), [2j + 2] at its end (stage 4).
+        v1, w1 = v[2 * j], w[2 * j]
+        v2, w2 = v[2 * j + 1], w[2 * j + 1]
+        v4, w4 = v[2 * j + 2], w[2 * j + 2]
+        th2 = th + 0.5 * h * w1
+        th3 = th + 0.5 * h * w2
+        th4 = th + h * w2
+        c1, s1 = math.cos(th), math.sin(th)
+        c2, s2 = math.cos(th2), math.sin(th2)
+        c3, s3 = math.cos(th3), math.sin(th3)
+        c4, s4 = math.cos(th4), math.sin(th4)
+        x += h / 6.0 * (v1 * c1 + 2.0 * v2 * (c2 + c3) + v4 * c4)
+        y += h / 6.0 * (v1 * s1 + 2.0 * v2 * (s2 + s3) + v4 * s4)
+        th += h / 6.0 * (w1 + 4.0 * w2 + w4)
+    return x, y, th
+
+
+@njit(export="void(f8[:, :], f8[:, :], f8[:, :], f8, i8)")
+def rk4_step_all_staged(states, v, w, dt_s, substeps):
+    """Integrate every unicycle over one sample, in place, with inputs varying within it.
+
+    states : (N, 3) [m, m, rad]; v : (N, 2 substeps + 1) [m/s], w : (N, 2 substeps + 1)
+    [rad/s]: the applied inputs at the stage times t_k + m h / 2, m = 0 .. 2 substeps,
+    h = dt_s / substeps (each sub-step's start, midpoint and end). With every column equal it
+    is :func:`rk4_step_all` up to rounding.
+    """
+    h = dt_s / substeps
+    for i in range(states.shape[0]):
+        x, y, th = _rk4_unicycle_staged(
+            states[i, 0], states[i, 1], states[i, 2], v[i], w[i], h, substeps
+        )
         states[i, 0] = x
         states[i, 1] = y
         states[i, 2] = wrap_angle(th)

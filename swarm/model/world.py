@@ -10,7 +10,7 @@ import numpy as np
 
 from swarm.config.scenario import Scenario
 from swarm.model.disturbance import Disturbance, DisturbanceSpec
-from swarm.model.unicycle import apply_limits, rk4_step_all
+from swarm.model.unicycle import apply_limits, rk4_step_all, rk4_step_all_staged
 
 
 def spawn_pose(sc: Scenario, index: int) -> np.ndarray:
@@ -46,7 +46,12 @@ def disturbance_spec(sc: Scenario) -> DisturbanceSpec:
 
 
 class World:
-    """True states of the UAVs in the order of ``uav_ids``; one :meth:`step` per sample."""
+    """True states of the UAVs in the order of ``uav_ids``; one :meth:`step` per sample.
+
+    ``last_d`` (N, 2) is d(t_k) at the start of the last sample stepped (what a recording calls
+    d of tick k; the random model's draw, held over the sample); ``last_applied`` (N, 2) is
+    limits(command + d(t_k)), the applied input at the sample's start.
+    """
 
     def __init__(self, sc: Scenario, rng: np.random.Generator) -> None:
         self.sc = sc
@@ -76,10 +81,17 @@ class World:
     def step(self, k: int, commands: np.ndarray) -> None:
         """Advance from tick k to k + 1 with commands (N, 2) [m/s, rad/s] in uav_ids order.
 
-        Applied speeds = limits(command + d(t_k)) (maths §1), held over the sample.
+        The command is held over the sample (zero-order hold); applied speeds =
+        limits(command + d(t)) (maths §1) at every RK4 stage time t (each sub-step's start,
+        midpoint and end) for a disturbance that is a function of t (sinusoid, gust), the
+        vehicle limits applied at each stage; none, constant and random (a draw per sample)
+        are constant over the sample and integrated as such.
         """
         vs = self.sc.vehicle
-        d = self.disturbance.sample(k * self.sc.scenario.dt_s, np.asarray(self.uav_ids))
+        dt, sub = self.sc.scenario.dt_s, self.sc.plant.rk4_substeps
+        ids = np.asarray(self.uav_ids)
+        t0 = k * dt
+        d = self.disturbance.sample(t0, ids)
         v, w = apply_limits(
             commands[:, 0] + d[:, 0],
             commands[:, 1] + d[:, 1],
@@ -89,4 +101,22 @@ class World:
         )
         self.last_d = d
         self.last_applied = np.column_stack([v, w])
-        rk4_step_all(self.states, v, w, self.sc.scenario.dt_s, self.sc.plant.rk4_substeps)
+        if self.disturbance.time_varying and len(ids):
+            # stage times t_k + m h / 2, m = 1 .. 2 sub (m = 0 is t_k, evaluated above)
+            t = t0 + np.arange(1, 2 * sub + 1) * (0.5 * dt / sub)
+            ds = self.disturbance.at_times(t, ids)  # (2 sub, N, 2)
+            vst, wst = apply_limits(
+                commands[None, :, 0] + ds[:, :, 0],
+                commands[None, :, 1] + ds[:, :, 1],
+                vs.v_min_mps,
+                vs.v_max_mps,
+                vs.omega_max_radps,
+            )
+            if not (np.all(vst == v) and np.all(wst == w)):  # else constant (gust off, limits)
+                v_st = np.empty((len(ids), 2 * sub + 1))
+                w_st = np.empty((len(ids), 2 * sub + 1))
+                v_st[:, 0], w_st[:, 0] = v, w
+                v_st[:, 1:], w_st[:, 1:] = vst.T, wst.T
+                rk4_step_all_staged(self.states, v_st, w_st, dt, sub)
+                return
+        rk4_step_all(self.states, v, w, dt, sub)
