@@ -11,7 +11,8 @@
    replayed into an .rrd with `swarm.viz.replay.replay(save=...)`, interleaved pairs in one run:
    the recording loader of this tree (`mcap`'s reader) against the byte-offset parser it
    replaced (`swarm/recording/arrays.py` of `--old-rev`, default the newest commit that still has
-   `_decompress`, written to a temp module). Medians and their ratio new / old.
+   `_decompress`, written to a temp module); the new loader as used (one reading process per
+   core for a large file) and with one process. Medians and their ratios to the old.
 The recorder keeping up with 50 UAVs at 10 Hz in real time is a test:
 tests/test_recorder.py (no loss at ~2,000 messages/s).
 """
@@ -85,13 +86,18 @@ def old_loader(rev: str, tmp: Path) -> ModuleType:
 
 
 @contextlib.contextmanager
-def loader(mod: ModuleType | None):
-    """`swarm.recording.arrays.load_recording` is `mod`'s for the duration (None: this tree's)."""
+def loader(mod: ModuleType | None, workers: int | None = None):
+    """`swarm.recording.arrays.load_recording` is `mod`'s for the duration (None: this tree's,
+    with `workers` reading processes; None: its default)."""
+    import functools
+
     from swarm.recording import arrays
 
     new = arrays.load_recording
     if mod is not None:
         arrays.load_recording = mod.load_recording
+    elif workers is not None:
+        arrays.load_recording = functools.partial(new, workers=workers)
     try:
         yield
     finally:
@@ -107,19 +113,22 @@ def replay_compare(mcap: Path, tmp: Path, rev: str, pairs: int) -> dict:
     a, b = old.load_recording(mcap), load_recording(mcap)  # same arrays, and warm caches
     for name in ("meas", "pose", "err", "cmd", "state", "iterations"):
         assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
-    times: dict[str, list[float]] = {"old": [], "new": []}
+    times: dict[str, list[float]] = {"old": [], "new": [], "new_1": []}
     for i in range(pairs):
-        for which, mod in (("old", old), ("new", None)):
-            with loader(mod):
+        for which, mod, workers in (("old", old, None), ("new", None, None), ("new_1", None, 1)):
+            with loader(mod, workers):
                 t = time.perf_counter()
                 replay(mcap, save=tmp / f"replay-{which}-{i}.rrd", spawn=False)
                 times[which].append(time.perf_counter() - t)
     old_s, new_s = statistics.median(times["old"]), statistics.median(times["new"])
+    one_s = statistics.median(times["new_1"])
     return {
         "mcap": str(mcap), "mcap_mb": mcap.stat().st_size / 1e6, "ticks": b.ticks,
         "uavs": len(b.uav_ids), "old_rev": rev, "replay_old_s": times["old"],
         "replay_new_s": times["new"], "replay_old_median_s": old_s,
         "replay_new_median_s": new_s, "replay_ratio_new_old": new_s / old_s,
+        "replay_new_1_s": times["new_1"], "replay_new_1_median_s": one_s,
+        "replay_ratio_new_1_old": one_s / old_s,
     }  # fmt: skip
 
 
@@ -182,6 +191,7 @@ def main() -> int:
             (f"{what}: replay into .rrd, old loader [s]", f"{r['replay_old_median_s']:.2f}"),
             (f"{what}: replay into .rrd, mcap reader [s]", f"{r['replay_new_median_s']:.2f}"),
             (f"{what}: replay new / old (median of {a.pairs})", f"{r['replay_ratio_new_old']:.3f}"),
+            (f"{what}: the same, one reading process", f"{r['replay_ratio_new_1_old']:.3f}"),
         ]
     width = max(len(k) for k, _ in rows)
     print(f"{'measure':<{width}} {'value':>10}")

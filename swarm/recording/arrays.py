@@ -7,9 +7,12 @@
 
 from __future__ import annotations
 
-import multiprocessing
+import itertools
 import os
-from concurrent.futures import ProcessPoolExecutor
+import pickle
+import subprocess
+import sys
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -238,6 +241,28 @@ def _workers(requested: int | None, size_bytes: int) -> int:
     return max(1, min(4, len(os.sched_getaffinity(0))))
 
 
+def _read_in_workers(path: Path, edges: list[int]) -> list[_Rows]:
+    """:func:`_read_stretch` of [edges[i], edges[i + 1]): the first stretch here, each other one
+    in a fresh interpreter, all at once. Fresh interpreters, not multiprocessing: a fork would
+    copy this process's threads (a Rerun viewer's, Zenoh's), and spawn or forkserver would
+    import the caller's main script again."""
+    with tempfile.TemporaryDirectory(prefix="swarm-read-") as tmp:
+        jobs = []
+        for i, (start, end) in enumerate(itertools.pairwise(edges[1:])):
+            out = Path(tmp) / f"{i}.pickle"
+            cmd = [sys.executable, "-P", "-m", "swarm.recording.arrays", str(path), str(start),
+                   str(end), str(out)]  # fmt: skip
+            proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            jobs.append((proc, out))
+        parts = [_read_stretch(str(path), edges[0], edges[1])]
+        for proc, out in jobs:
+            err = proc.communicate()[1]
+            if proc.returncode != 0:
+                raise RuntimeError(err.decode(errors="replace").strip().splitlines()[-1])
+            parts.append(pickle.loads(out.read_bytes()))  # written by our own worker
+        return parts
+
+
 def _read_indexed(path: Path, workers: int | None = None) -> _Read | None:
     """A finalised file through `mcap`'s seeking reader: metadata, the swarm.* messages' rows
     from its chunk indexes, counts per topic from its statistics; ``workers`` processes (default:
@@ -263,10 +288,7 @@ def _read_indexed(path: Path, workers: int | None = None) -> _Read | None:
             return meta, _read_stretch(str(path), None, None), counts
         t0, t1 = stats.message_start_time, stats.message_end_time + 1
         edges = [t0 + (t1 - t0) * i // n for i in range(n + 1)]
-        # forkserver: a worker never inherits the threads of this process (a Rerun viewer's).
-        context = multiprocessing.get_context("forkserver")
-        with ProcessPoolExecutor(n, mp_context=context) as pool:
-            parts = list(pool.map(_read_stretch, [str(path)] * n, edges[:-1], edges[1:]))
+        parts = _read_in_workers(path, edges)
         rows = parts[0]
         for part in parts[1:]:
             rows.extend(part)
@@ -418,3 +440,10 @@ def recompute_summary(rec: Recording, sc: cfg.Scenario | None = None) -> RunSumm
 
 
 CLASSES_BY_NAME: Final = {cls.DESCRIPTOR.full_name: cls for cls in msg.MESSAGE_CLASSES}
+
+
+if __name__ == "__main__":  # a worker of _read_in_workers: PATH STARTING_AT ENDING_BEFORE OUT
+    from swarm.recording import arrays  # this file's module by its name, so that _Rows unpickles
+
+    _path, _start, _end, _out = sys.argv[1:5]
+    Path(_out).write_bytes(pickle.dumps(arrays._read_stretch(_path, int(_start), int(_end))))
