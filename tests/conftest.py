@@ -14,8 +14,8 @@ import pytest
 from swarm.runtime import jit
 
 # Before any kernel is imported: the suite and every process it starts run the kernels compiled
-# ahead of time, as `swarm up` makes them (built once into SWARM_KERNELS_DIR, ~30 s). Run the
-# suite with SWARM_KERNELS=jit to test numba's JIT everywhere instead.
+# ahead of time, as `swarm up` makes them (built once into SWARM_KERNELS_DIR, about a minute).
+# Run the suite with SWARM_KERNELS=jit to test numba's JIT everywhere instead.
 jit.ensure_built()
 
 from swarm.processes.launcher import free_port, swarm_cmd  # noqa: E402

@@ -1,4 +1,5 @@
-"""Quadratic programs min ½xᵀPx + qᵀx s.t. Gx <= h, lb <= x <= ub, and their solvers.
+"""Quadratic programs min ½xᵀPx + qᵀx s.t. Gx <= h, lb <= x <= ub (optionally A x = b), and
+their solvers.
 
 - :mod:`swarm.qp.problem`: validation, :class:`QPStatus`, the frozen :class:`QPResult`, KKT
   residuals, dense Cholesky kernels.
@@ -8,10 +9,20 @@
 - :mod:`swarm.qp.primal_dual`: the paper's primal-dual projection network (``"pdnn"``).
 - :mod:`swarm.qp.active_set`: the certified polish both networks share.
 - :mod:`swarm.qp.backends`: daqp (``"exact"``) and OSQP (``"osqp"``) behind the same lifecycle.
-- :mod:`swarm.qp.solvers`: :func:`make_solver` and :func:`solve_qp` by backend name.
+- :mod:`swarm.qp.solvers`: :func:`make_solver` and :func:`solve_qp` by backend name, and
+  :class:`EqualityQPSolver`, which adds equality rows A x = b (keyword-only) by a null-space
+  elimination in front of any backend.
 """
 
 from swarm.qp.problem import QPResult, QPStatus, kkt_residual
-from swarm.qp.solvers import SOLVER_NAMES, make_solver, solve_qp
+from swarm.qp.solvers import SOLVER_NAMES, EqualityQPSolver, make_solver, solve_qp
 
-__all__ = ["SOLVER_NAMES", "QPResult", "QPStatus", "kkt_residual", "make_solver", "solve_qp"]
+__all__ = [
+    "SOLVER_NAMES",
+    "EqualityQPSolver",
+    "QPResult",
+    "QPStatus",
+    "kkt_residual",
+    "make_solver",
+    "solve_qp",
+]
