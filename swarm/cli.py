@@ -453,12 +453,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         module, func = handler.split(":")
         handler = getattr(importlib.import_module(module), func)
     try:
-        return int(handler(args) or 0)
+        code = int(handler(args) or 0)
+        sys.stdout.flush()  # a reader gone from the pipe shows here, not at the exit
+        return code
     except ConfigError as exc:
         print(f"swarm: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `swarm sim paper | head -1`: the reader left, as for any filter
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no flush error at exit
+        return 141
 
 
 if __name__ == "__main__":

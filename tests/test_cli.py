@@ -171,3 +171,15 @@ def test_swarm_up_picks_the_zenoh_mode_by_process_count(argv, mode):
         assert launcher.zenoh_mode() == mode
     finally:
         shutil.rmtree(launcher.log_dir)
+
+
+def test_a_closed_pipe_ends_quietly():
+    """`swarm sim paper | head -1`: no traceback when the reader leaves early."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "swarm.cli", "sim", "paper", "--no-record"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    proc.stdout.close()  # the reader leaves before the first line
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) in (0, 141), err
+    assert "Traceback" not in err and "BrokenPipe" not in err
