@@ -9,19 +9,29 @@ their solvers.
 - :mod:`swarm.qp.primal_dual`: the paper's primal-dual projection network (``"pdnn"``).
 - :mod:`swarm.qp.active_set`: the certified polish both networks share.
 - :mod:`swarm.qp.backends`: daqp (``"exact"``) and OSQP (``"osqp"``) behind the same lifecycle.
-- :mod:`swarm.qp.solvers`: :func:`make_solver` and :func:`solve_qp` by backend name, and
+- :mod:`swarm.qp.solvers`: :func:`make_solver` and :func:`solve_qp` by backend name (or
+  ``"auto"``: the dual network up to 12 × 48, daqp above, :func:`auto_backend`), and
   :class:`EqualityQPSolver`, which adds equality rows A x = b (keyword-only) by a null-space
   elimination in front of any backend.
 """
 
 from swarm.qp.problem import QPResult, QPStatus, kkt_residual
-from swarm.qp.solvers import SOLVER_NAMES, EqualityQPSolver, make_solver, solve_qp
+from swarm.qp.solvers import (
+    SOLVER_CHOICES,
+    SOLVER_NAMES,
+    EqualityQPSolver,
+    auto_backend,
+    make_solver,
+    solve_qp,
+)
 
 __all__ = [
+    "SOLVER_CHOICES",
     "SOLVER_NAMES",
     "EqualityQPSolver",
     "QPResult",
     "QPStatus",
+    "auto_backend",
     "kkt_residual",
     "make_solver",
     "solve_qp",

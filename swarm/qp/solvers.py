@@ -26,10 +26,37 @@ from swarm.qp.problem import (
     validate_qp,
 )
 
-__all__ = ["SOLVER_NAMES", "EqualityQPSolver", "make_solver", "solve_qp"]
+__all__ = [
+    "AUTO_DNN_MAX_M",
+    "AUTO_DNN_MAX_N",
+    "SOLVER_CHOICES",
+    "SOLVER_NAMES",
+    "EqualityQPSolver",
+    "auto_backend",
+    "make_solver",
+    "solve_qp",
+]
 
 
-SOLVER_NAMES = ("dnn", "pdnn", "exact", "osqp")
+SOLVER_NAMES = ("dnn", "pdnn", "exact", "osqp")  # the backends
+SOLVER_CHOICES = (*SOLVER_NAMES, "auto")  # what make_solver / solve_qp accept
+
+# solver="auto": the dual network up to this size (the paper's QPs are 12 × 40), daqp above.
+# Measured (bench/solver.py section 4, docs/performance.md): from 16 × 32 to 50 × 100 the
+# warm-started network is 1.1–2.0× daqp's median on well-conditioned plants (cart, balancing
+# robot, LIPM preview) but 3.8–65× (p99 105–185×, some QPs uncertified after 5,000 sweeps) on
+# chains of integrators with many active rows (a quadrotor axis: cond(D_A D_Aᵀ) 1e5–1e7), and
+# the plant, not the size, decides which; a sweep costs O((m + 2n) n) (2 µs at 16 × 32, 9 µs
+# at 50 × 100). daqp's cost follows the active set and stays within 1.3–2.6× of raw daqp
+# through the certified adapter on every plant, so "auto" takes it above the paper's size.
+AUTO_DNN_MAX_N = 12
+AUTO_DNN_MAX_M = 48
+
+
+def auto_backend(n: int, m_rows: int) -> str:
+    """The backend solver="auto" uses for an n-variable QP with m_rows rows of G x <= h:
+    "dnn" if n <= AUTO_DNN_MAX_N and m_rows <= AUTO_DNN_MAX_M, else "exact" (daqp)."""
+    return "dnn" if int(n) <= AUTO_DNN_MAX_N and int(m_rows) <= AUTO_DNN_MAX_M else "exact"
 
 
 def make_solver(
@@ -44,17 +71,21 @@ def make_solver(
 ) -> QPSolver:
     """A solver object for QPs with n variables and m_rows rows of G x <= h.
 
-    name in SOLVER_NAMES; tol: certificate tolerance (∞-norm KKT residual); max_iter:
+    name in SOLVER_CHOICES ("auto": the backend :func:`auto_backend` picks for (n, m_rows),
+    whose object is returned, so its results are that backend's; with p_eq > 0 the pick is
+    made on the reduced QP's size); tol: certificate tolerance (∞-norm KKT residual); max_iter:
     sweeps (dnn), iterations (pdnn) or the exact solver's limit (None = backend default).
     p_eq > 0: the QP also has p_eq equality rows A x = b, eliminated by
     :class:`EqualityQPSolver` (its setup/update take A, b). options go to the backend's
     constructor (dnn: omega, polish, polish_after, polish_passes; pdnn: gamma, polish,
     polish_after, record_trajectory, row_norm).
     """
-    if name not in SOLVER_NAMES:
-        raise ValueError(f"solver must be one of {SOLVER_NAMES}; got {name!r}")
+    if name not in SOLVER_CHOICES:
+        raise ValueError(f"solver must be one of {SOLVER_CHOICES}; got {name!r}")
     if int(p_eq) < 0:
         raise ValueError(f"p_eq must be >= 0; got {p_eq}")
+    if name == "auto" and int(p_eq) == 0:
+        name = auto_backend(n, m_rows)
     if int(p_eq) > 0:
         return EqualityQPSolver(name, n, m_rows, int(p_eq), tol=tol, max_iter=max_iter,
                                 **options)  # type: ignore[return-value]  # fmt: skip
@@ -72,7 +103,7 @@ def make_solver(
         from swarm.qp.backends import OsqpSolver
 
         return OsqpSolver(n, m_rows, tol=tol, max_iter=max_iter, **options)  # type: ignore[arg-type]
-    raise ValueError(f"solver must be one of {SOLVER_NAMES}; got {name!r}")
+    raise ValueError(f"solver must be one of {SOLVER_CHOICES}; got {name!r}")
 
 
 def solve_qp(
@@ -97,7 +128,9 @@ def solve_qp(
     P (n, n) SPD, q (n,), G (m, n), h (m,), lb/ub (n,) (None: no rows / unbounded);
     A (p, n), b (p,) equality rows, keyword-only (lb, ub keep their positions, so no
     existing positional call changes meaning); the result's y_eq holds their multipliers.
-    solver in {"dnn", "pdnn", "exact", "osqp"}; x0 (n,) / y0 (m,) warm start (the dual
+    solver in {"dnn", "pdnn", "exact", "osqp", "auto"} ("auto": :func:`auto_backend` of
+    (n, m), i.e. the dual network up to 12 variables × 48 rows, daqp above; the result is
+    that backend's); x0 (n,) / y0 (m,) warm start (the dual
     network ignores x0: its state is the multipliers). ``options`` go to the backend
     (e.g. omega, polish; pdnn: gamma, record_trajectory).
     """
@@ -158,8 +191,8 @@ class EqualityQPSolver:
 
     def __init__(self, name: str, n: int, m_rows: int, p_eq: int, *, tol: float = 1e-6,
                  max_iter: int | None = None, **options: object) -> None:  # fmt: skip
-        if name not in SOLVER_NAMES:
-            raise ValueError(f"solver must be one of {SOLVER_NAMES}; got {name!r}")
+        if name not in SOLVER_CHOICES:
+            raise ValueError(f"solver must be one of {SOLVER_CHOICES}; got {name!r}")
         if int(n) < 1 or int(m_rows) < 0 or int(p_eq) < 1:
             raise ValueError(f"need n >= 1, m_rows >= 0, p_eq >= 1; got {n}, {m_rows}, {p_eq}")
         if not tol > 0.0:
@@ -288,7 +321,9 @@ class EqualityQPSolver:
                            yub, A=self._A, b=self._b, y_eq=y_eq)  # fmt: skip
         if status is QPStatus.SOLVED and not res <= self.tol:
             status = (
-                QPStatus.MAX_ITER if self.name in ("dnn", "pdnn") else QPStatus.NUMERICAL_ERROR
+                QPStatus.MAX_ITER
+                if getattr(self._inner, "name", self.name) in ("dnn", "pdnn")
+                else QPStatus.NUMERICAL_ERROR
             )  # never an uncertified SOLVED
         return make_result(x, status, iters, float(res), objective(self._P, self._q, x), y,
                            ylb, yub, (time.perf_counter_ns() - t0) * 1e-9, traj,

@@ -71,21 +71,54 @@ def _dim(spec: int | str, n: int, m: int) -> int:
     return {"n": n, "m": m, "R": m + 2 * n}[spec] if isinstance(spec, str) else spec
 
 
+_LAYOUTS: dict[tuple[int, int], tuple[list[int], list[tuple[int, ...]], int]] = {}
+
+
+def _layout(n: int, m: int) -> tuple[list[int], list[tuple[int, ...]], int]:
+    """(float offsets, field shapes, int workspace size) of an (n, m) workspace, cached:
+    solve_qp builds a solver per call, and the layout loop was half of that cost."""
+    lay = _LAYOUTS.get((n, m))
+    if lay is None:
+        offsets = [0]
+        shapes = []
+        for _, r, c in FIELDS:
+            shape = (_dim(r, n, m), _dim(c, n, m)) if c else (_dim(r, n, m),)
+            shapes.append(shape)
+            offsets.append(offsets[-1] + (shape[0] * shape[1] if c else shape[0]))
+        n_int = OFF0 + len(offsets) + N_INT_R * (m + 2 * n) + N_TRIED + 2 * n
+        lay = (offsets, shapes, n_int)
+        if len(_LAYOUTS) < 1024:
+            _LAYOUTS[(n, m)] = lay
+    return lay
+
+
+class _Views(dict):
+    """Named numpy views into fw, made on first access (most callers need few)."""
+
+    def __init__(self, fw: np.ndarray, offsets: list[int], shapes: list) -> None:
+        super().__init__()
+        self._fw, self._offsets, self._shapes = fw, offsets, shapes
+
+    def __missing__(self, name: str) -> np.ndarray:
+        k = _FIELD_INDEX[name]  # KeyError for an unknown name, as a dict
+        v = self._fw[self._offsets[k] : self._offsets[k + 1]]
+        if len(self._shapes[k]) == 2:
+            v = v.reshape(self._shapes[k])
+        self[name] = v
+        return v
+
+
+_FIELD_INDEX = {f[0]: k for k, f in enumerate(FIELDS)}
+
+
 def make_workspace(n: int, m: int) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Allocate (fw, iw) for an n-variable, m-row QP and named numpy views into fw."""
-    offsets = [0]
-    for _, r, c in FIELDS:
-        size = _dim(r, n, m) * (_dim(c, n, m) if c else 1)
-        offsets.append(offsets[-1] + size)
+    """Allocate (fw, iw) for an n-variable, m-row QP and named numpy views into fw (a
+    mapping by field name; each view is made on first access)."""
+    offsets, shapes, n_int = _layout(n, m)
     fw = np.zeros(offsets[-1])
-    n_int = OFF0 + len(offsets) + N_INT_R * (m + 2 * n) + N_TRIED + 2 * n
     iw = np.zeros(n_int, dtype=np.int64)
     iw[OFF0 : OFF0 + len(offsets)] = offsets
-    views = {}
-    for k, (name, r, c) in enumerate(FIELDS):
-        v = fw[offsets[k] : offsets[k + 1]]
-        views[name] = v.reshape(_dim(r, n, m), _dim(c, n, m)) if c else v
-    return fw, iw, views
+    return fw, iw, _Views(fw, offsets, shapes)
 
 
 @njit(cache=True, inline="always")
@@ -133,16 +166,41 @@ def build_rows(G, lb, ub, L, Dn, s, rvar, rsgn, pattern, tmp, n, m):
     the largest row norm, or 0) gets rsgn = 2, Dₙ = 0, s = 1 and dₙ = +inf: it never
     activates, and :func:`has_impossible_row` rejects it only when h is below −threshold.
     """
+    # Row r of G L⁻ᵀ is (L⁻¹ g_r)ᵀ, solved in Dn[r] (scaled below, once the largest row norm
+    # is known). Four rows at a time: the same operations as fwd_solve in the same order for
+    # each row (bit-identical), interleaved so that four independent chains run at once.
+    r = 0
+    while r + 4 <= m:
+        for i in range(n):
+            a0 = G[r, i]
+            a1 = G[r + 1, i]
+            a2 = G[r + 2, i]
+            a3 = G[r + 3, i]
+            for k in range(i):
+                lik = L[i, k]
+                a0 -= lik * Dn[r, k]
+                a1 -= lik * Dn[r + 1, k]
+                a2 -= lik * Dn[r + 2, k]
+                a3 -= lik * Dn[r + 3, k]
+            d = L[i, i]
+            Dn[r, i] = a0 / d
+            Dn[r + 1, i] = a1 / d
+            Dn[r + 2, i] = a2 / d
+            Dn[r + 3, i] = a3 / d
+        r += 4
+    while r < m:
+        for i in range(n):
+            a = G[r, i]
+            for k in range(i):
+                a -= L[i, k] * Dn[r, k]
+            Dn[r, i] = a / L[i, i]
+        r += 1
     R = 0
     for r in range(m):
-        fwd_solve(L, G[r], tmp, n)  # row r of G L⁻ᵀ is (L⁻¹ g_r)ᵀ
         nr = 0.0
         for j in range(n):
-            nr += tmp[j] * tmp[j]
-        nr = np.sqrt(nr)
-        for j in range(n):
-            Dn[R, j] = tmp[j]  # scaled below, once the largest row norm is known
-        s[R] = nr
+            nr += Dn[r, j] * Dn[r, j]
+        s[R] = np.sqrt(nr)
         rvar[R] = r
         rsgn[R] = 0
         R += 1
@@ -153,10 +211,16 @@ def build_rows(G, lb, ub, L, Dn, s, rvar, rsgn, pattern, tmp, n, m):
             pattern[i if sgn == 1 else n + i] = 1 if fin else 0
             if not fin:
                 continue
-            for j in range(n):
+            # L⁻¹(±e_i): zero above i, so fwd_solve's leading terms are all +0 and its
+            # result is that of the solve started at row i (bit-identical, half the work).
+            for j in range(i):
                 tmp[j] = 0.0
-            tmp[i] = float(sgn)
-            fwd_solve(L, tmp, tmp, n)  # in place is safe: out[k] for k < i only read
+            tmp[i] = float(sgn) / L[i, i]
+            for k in range(i + 1, n):
+                a = 0.0
+                for j in range(i, k):
+                    a -= L[k, j] * tmp[j]
+                tmp[k] = a / L[k, k]
             nr = 0.0
             for j in range(n):
                 nr += tmp[j] * tmp[j]
@@ -325,7 +389,7 @@ class WorkspaceSolver:
         self._lb, self._ub, self._ywarm, self._info = v["lb"], v["ub"], v["ywarm"], v["info"]
         self._xwarm = v["xwarm"]
         # x, y, y_lb, y_ub are adjacent in FIELDS: one copy per result, then views of it.
-        k = [f[0] for f in FIELDS].index("x")
+        k = _FIELD_INDEX["x"]
         offs = self._iw[OFF0 : OFF0 + len(FIELDS) + 1]
         self._out = self._fw[offs[k] : offs[k + 4]]
         self._cuts = (self.n, self.n + self.m, 2 * self.n + self.m)
