@@ -34,6 +34,13 @@ class BufferedReference:
 EVICT_BATCH = 32
 
 
+def fly_state(s: np.ndarray, t_s: float) -> np.ndarray:
+    """The broadcast state s (5,) flown ``t_s`` [s] along its arc at its own speeds (eq 1,
+    closed form; t_s < 0 runs it back), speeds kept."""
+    pose = unicycle_exact(s[:3], s[3], s[4], t_s)
+    return np.array([pose[0], pose[1], wrap_angle(pose[2]), s[3], s[4]])
+
+
 def startup_history(first: np.ndarray, ticks_back: int, dt_s: float, v_mps: float) -> np.ndarray:
     """The predecessor's state (5,) ``ticks_back`` samples before its ``first`` broadcast
     (5,), before the run began: flown backwards along its first heading at ``v_mps`` (straight,
@@ -141,15 +148,10 @@ class PredecessorBuffer:
             # Joined or re-linked mid-run: the first broadcast is newer than tick k - D. Run it
             # back along its arc rather than chase the predecessor's current pose (that closes
             # the time gap: 3 m separation measured on a rejoin).
-            s = self._states[first]
-            pose = unicycle_exact(s[:3], s[3], s[4], (j - first) * self.dt_s)
-            ref = np.array([pose[0], pose[1], wrap_angle(pose[2]), s[3], s[4]])
+            ref = fly_state(self._states[first], (j - first) * self.dt_s)
             return BufferedReference(ref, first, first - j)
         j0 = max(earlier)
-        s = self._states[j0]
-        pose = unicycle_exact(s[:3], s[3], s[4], (j - j0) * self.dt_s)
-        ref = np.array([pose[0], pose[1], wrap_angle(pose[2]), s[3], s[4]])
-        return BufferedReference(ref, j0, j - j0)
+        return BufferedReference(fly_state(self._states[j0], (j - j0) * self.dt_s), j0, j - j0)
 
     def _startup_reference(self, j: int) -> BufferedReference:
         """The reference of tick j = k - D < 0 (k < D): the state of tick 0 run back -j samples
@@ -159,8 +161,7 @@ class PredecessorBuffer:
         first = min(self._states)
         s0 = self._states[first]
         if first > 0:
-            pose = unicycle_exact(s0[:3], s0[3], s0[4], -first * self.dt_s)
-            s0 = np.array([pose[0], pose[1], wrap_angle(pose[2]), s0[3], s0[4]])
+            s0 = fly_state(s0, -first * self.dt_s)
         return BufferedReference(self._history(s0, -j), first, max(first, 0))
 
 
