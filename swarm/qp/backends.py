@@ -23,6 +23,7 @@ from swarm.qp.problem import (
     check_vector,
     kkt_residual_nb,
     objective_nb,
+    store_update,
     validate_qp,
 )
 
@@ -112,18 +113,7 @@ class _ExactBase:
                         (time.perf_counter_ns() - t0) * 1e-9)  # fmt: skip
 
     def _store(self, P, q, h, lb, ub) -> None:
-        if P is not None:
-            if P.shape != (self.n, self.n):
-                raise ValueError(f"P must have shape (n, n) = {(self.n, self.n)}; got {P.shape}")
-            self._P[:] = P
-        if q is not None:
-            self._q[:] = check_vector("q", q, self.n, "(n,)")
-        if h is not None:
-            self._h[:] = check_vector("h", h, self.m, "(m,)")
-        if lb is not None:
-            self._lb[:] = check_vector("lb", lb, self.n, "(n,)")
-        if ub is not None:
-            self._ub[:] = check_vector("ub", ub, self.n, "(n,)")
+        store_update((self._P, self._q, self._h, self._lb, self._ub), P, q, h, lb, ub)
 
     def _finish(self, ok: bool, fail: QPStatus, x, y, ylb, yub, iters: int, t0: int) -> QPResult:
         """Certify (x, y, y_lb, y_ub) and package the result."""

@@ -244,6 +244,34 @@ def check_vector(name: str, value: object, size: int, what: str) -> np.ndarray:
     return arr
 
 
+def store_update(
+    into: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    P: object = None,
+    q: object = None,
+    h: object = None,
+    lb: object = None,
+    ub: object = None,
+) -> None:
+    """``update``'s shape checks and copies: the given parts of a QP written in place into a
+    solver's own arrays ``into`` = (P (n, n), q (n,), h (m,), lb (n,), ub (n,)); None keeps one.
+    Raises ValueError on a shape mismatch."""
+    P_, q_, h_, lb_, ub_ = into
+    n, m = q_.size, h_.size
+    if P is not None:
+        P = P if isinstance(P, np.ndarray) else np.asarray(P, dtype=np.float64)
+        if P.shape != (n, n):
+            raise ValueError(f"P must have shape (n, n) = {(n, n)}; got {P.shape}")
+        P_[:] = P
+    if q is not None:
+        q_[:] = check_vector("q", q, n, "(n,)")
+    if h is not None:
+        h_[:] = check_vector("h", h, m, "(m,)")
+    if lb is not None:
+        lb_[:] = check_vector("lb", lb, n, "(n,)")
+    if ub is not None:
+        ub_[:] = check_vector("ub", ub, n, "(n,)")
+
+
 # ---------------------------------------------------------------------------------------
 # Certificate (numpy reference form; the compiled twin below is used by the backends)
 # ---------------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ from swarm.qp.problem import (
     kkt_residual,
     make_result,
     objective,
+    store_update,
     validate_qp,
 )
 
@@ -232,19 +233,7 @@ class EqualityQPSolver:
 
     def update(self, P=None, q=None, h=None, lb=None, ub=None, *, b=None) -> None:
         """Replace some data (same shapes as in setup); the backend keeps its warm start."""
-        if P is not None:
-            P = np.asarray(P, dtype=np.float64)
-            if P.shape != (self.n, self.n):
-                raise ValueError(f"P must have shape (n, n) = {(self.n, self.n)}; got {P.shape}")
-            self._P[:] = P
-        if q is not None:
-            self._q[:] = check_vector("q", q, self.n, "(n,)")
-        if h is not None:
-            self._h[:] = check_vector("h", h, self.m, "(m,)")
-        if lb is not None:
-            self._lb[:] = check_vector("lb", lb, self.n, "(n,)")
-        if ub is not None:
-            self._ub[:] = check_vector("ub", ub, self.n, "(n,)")
+        store_update((self._P, self._q, self._h, self._lb, self._ub), P, q, h, lb, ub)
         if b is not None:
             self._b[:] = check_vector("b", b, self.p, "(p,)")
         red = self._reduced()

@@ -34,6 +34,7 @@ from swarm.qp.problem import (
     feas_threshold,
     fwd_solve,
     make_result,
+    store_update,
     validate_qp,
 )
 from swarm.runtime.jit import njit
@@ -459,19 +460,9 @@ class WorkspaceSolver:
         A new P re-factors lazily at the next solve (its rows only if μ = 0 fails). Values
         are checked by the solve (NaN -> INVALID_INPUT), shapes here (ValueError).
         """
+        store_update((self._P, self._q, self._h, self._lb, self._ub), P, q, h, lb, ub)
         if P is not None:
-            if P.shape != self._shape_P:
-                raise ValueError(f"P must have shape (n, n) = {self._shape_P}; got {P.shape}")
-            self._P[:] = P
             self._iw[I_CHOL_OK] = 0
-        if q is not None:
-            self._q[:] = check_vector("q", q, self.n, "(n,)")
-        if h is not None:
-            self._h[:] = check_vector("h", h, self.m, "(m,)")
-        if lb is not None:
-            self._lb[:] = check_vector("lb", lb, self.n, "(n,)")
-        if ub is not None:
-            self._ub[:] = check_vector("ub", ub, self.n, "(n,)")
 
     def reset(self) -> None:
         """Forget the warm start (next solve starts from μ = 0 / x = 0)."""
