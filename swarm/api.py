@@ -14,7 +14,7 @@ import os
 from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
 
-from swarm.config.scenario import ConfigError, Scenario
+from swarm.config.scenario import SOLVER_KINDS, ConfigError, Scenario
 from swarm.config.scenario import load as _load
 
 if TYPE_CHECKING:
@@ -26,7 +26,6 @@ if TYPE_CHECKING:
 
 __all__ = ["load_scenario", "simulate", "solve_qp"]
 
-SOLVERS = ("dnn", "pdnn", "exact")  # the choices of `swarm sim --solver`
 
 _kernels_ready = False
 
@@ -144,8 +143,8 @@ def simulate(
     seed as ``swarm sim --fault RULE``: the same scenario and rules give the same result.
 
     Before the first kernel import this builds the ahead-of-time kernel module when it is
-    missing (once per install, ~30 s, announced on stderr), or falls back to numba's JIT
-    when it cannot be built, as ``swarm sim`` does (``SWARM_KERNELS`` selects, see
+    missing (once per install, about a minute, with progress on stderr), or falls back to
+    numba's JIT when it cannot be built, as ``swarm sim`` does (``SWARM_KERNELS`` selects, see
     ``swarm kernels --help``).
 
     Parameters
@@ -197,8 +196,8 @@ def simulate(
         sc = load_scenario(scenario)
     else:
         raise TypeError(f"scenario: expected a Scenario, a name or a path, got {scenario!r}")
-    if solver is not None and solver not in SOLVERS:
-        raise ValueError(f"solver must be one of {SOLVERS} or None; got {solver!r}")
+    if solver is not None and solver not in SOLVER_KINDS:
+        raise ValueError(f"solver must be one of {SOLVER_KINDS} or None; got {solver!r}")
     ensure_kernels()  # before any kernel module is imported, as `swarm sim`
     return dispatch(sc, solver, _rules(faults), progress=progress)
 
@@ -232,9 +231,11 @@ def solve_qp(
     max_iter: int | None = None,
     x0: ArrayLike | None = None,
     y0: ArrayLike | None = None,
+    A: ArrayLike | None = None,
+    b: ArrayLike | None = None,
     **options: Any,
 ) -> QPResult:
-    """Solve one quadratic program ``min ½ xᵀPx + qᵀx  s.t.  G x <= h,  lb <= x <= ub``.
+    """Solve one quadratic program ``min ½ xᵀPx + qᵀx  s.t.  G x <= h,  A x = b,  lb <= x <= ub``.
 
     The convention of qpsolvers and OSQP. The answer is certified: ``SOLVED`` only when the
     ∞-norm KKT natural residual in the caller's coordinates is at most ``tol``
@@ -253,9 +254,10 @@ def solve_qp(
         Their right-hand side, required with ``G``.
     lb, ub : (n,) array_like, optional
         Bounds on x (None: unbounded; ±inf entries allowed).
-    solver : {"dnn", "pdnn", "exact", "osqp"}, default "dnn"
+    solver : {"dnn", "pdnn", "exact", "osqp", "auto"}, default "dnn"
         The dual projection network, the paper's primal-dual projection network, daqp (an
-        exact active-set solver) or OSQP.
+        exact active-set solver), OSQP, or "auto": the dual network up to the paper's QP size
+        (12 variables, 48 rows), daqp above (:func:`swarm.qp.solvers.auto_backend`).
     tol : float, default 1e-6
         The certificate tolerance on the KKT residual.
     max_iter : int, optional
@@ -264,6 +266,11 @@ def solve_qp(
         A primal warm start (the dual network ignores it: its state is the multipliers).
     y0 : (m,) array_like, optional
         A warm start of the row multipliers.
+    A : (p, n) array_like, optional
+        Equality rows, keyword-only (eliminated through a null-space basis).
+    b : (p,) array_like, optional
+        Their right-hand side, required with ``A``; the result's ``y_eq`` holds their
+        multipliers.
     **options
         Backend options, e.g. ``omega`` and ``polish`` (dnn), ``gamma`` and
         ``record_trajectory`` (pdnn).
@@ -298,4 +305,4 @@ def solve_qp(
     from swarm.qp.solvers import solve_qp as _solve
 
     return _solve(P, q, G, h, lb, ub, solver=solver, tol=tol, max_iter=max_iter, x0=x0, y0=y0,
-                  **options)  # fmt: skip
+                  A=A, b=b, **options)  # fmt: skip

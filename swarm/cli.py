@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from swarm import __version__
-from swarm.config.scenario import ConfigError
+from swarm.config.scenario import SOLVER_KINDS, ConfigError
 from swarm.runtime.cpu_latency import MAX_US
 
 EXIT_USAGE = 2
@@ -171,9 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sim", help="run a scenario in process (no network)")
     _add_scenario(p)
-    p.add_argument(
-        "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
-    )
+    p.add_argument("--solver", choices=SOLVER_KINDS, help="QP solver (default: scenario's)")
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--out", type=Path, default=Path("recordings"), help="output directory")
     p.add_argument("--no-record", action="store_true", help="write no trajectory or MCAP files")
@@ -197,9 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
         "many-UAV simulation on one machine, see README 'Scaling')",
     )
     _add_timebase(p)
-    p.add_argument(
-        "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
-    )
+    p.add_argument("--solver", choices=SOLVER_KINDS, help="QP solver (default: scenario's)")
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
     p.add_argument("--out", type=Path, default=Path("recordings"), help="recording directory")
     p.add_argument("--no-record", action="store_true", help="start no recorder")
@@ -275,9 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="UAVs this process flies (default 1; more: each joins at the tail in turn, all on "
         "one session, for many-UAV simulations on one machine)",
     )
-    p.add_argument(
-        "--solver", choices=("dnn", "pdnn", "exact"), help="QP solver (default: scenario's)"
-    )
+    p.add_argument("--solver", choices=SOLVER_KINDS, help="QP solver (default: scenario's)")
     p.add_argument(
         "--join-timeout", type=_positive_float, default=120.0, help="seconds to find the plant"
     )

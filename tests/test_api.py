@@ -247,3 +247,16 @@ def test_simulate_refuses_bad_arguments():
         swarm.simulate("no-such")
     with pytest.raises(swarm.ConfigError):
         swarm.simulate("paper", faults=["explode:everything"])
+
+
+def test_solve_qp_takes_equality_rows():
+    """swarm.solve_qp forwards A x = b: the hand-solved projection of q's minimiser onto the
+    plane x1 + x2 + x3 = 1 (P = I, q = 0: x = 1/3 each), with y_eq its multiplier."""
+    P, q = np.eye(3), np.zeros(3)
+    A, b = np.ones((1, 3)), np.array([1.0])
+    for solver in ("dnn", "exact"):
+        r = swarm.solve_qp(P, q, A=A, b=b, solver=solver, tol=1e-9)
+        assert r.status is swarm.QPStatus.SOLVED
+        np.testing.assert_allclose(r.x, [1 / 3] * 3, atol=1e-8)
+        # stationarity: P x + q + Aᵀ y_eq = 0, so y_eq = -1/3
+        np.testing.assert_allclose(r.y_eq, [-1 / 3], atol=1e-8)

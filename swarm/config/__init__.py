@@ -8,6 +8,7 @@ TOML file; ``loads`` a TOML string; ``dumps`` writes one back. Every bad value r
 from swarm.config.scenario import (
     INF,
     SCENARIO_DIR,
+    SOLVER_KINDS,
     ApproachSection,
     ConfigError,
     DisturbanceSection,
@@ -34,6 +35,7 @@ from swarm.config.scenario import (
 __all__ = [
     "INF",
     "SCENARIO_DIR",
+    "SOLVER_KINDS",
     "ApproachSection",
     "ConfigError",
     "DisturbanceSection",

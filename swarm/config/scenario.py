@@ -85,9 +85,13 @@ class MpcSection:
     slack_max: float = _f(1.0, 0.0, 1e6, doc="eps_max")
 
 
+SOLVER_KINDS = ("dnn", "pdnn", "exact")
+"""The controllers' QP solvers: the dual network, the paper's primal-dual network, daqp."""
+
+
 @dataclass(frozen=True)
 class SolverSection:
-    kind: str = _f("dnn", choices=("dnn", "pdnn", "exact"))
+    kind: str = _f("dnn", choices=SOLVER_KINDS)
     tol: float = _f(1e-6, 1e-12, 1e-2)
     max_iter: int = _f(20000, 1, 10_000_000)
     trace_tick: int = _f(-1, -1, 10_000_000, doc="tick whose network trajectory is kept")
