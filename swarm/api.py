@@ -205,15 +205,14 @@ def simulate(
 def dispatch(sc: Scenario, solver: str | None, rules: list[Rule], *, progress: bool) -> SimResult:
     """:func:`simulate` once the kernels are settled and the rules parsed (``swarm sim``
     calls this: ``swarm.runtime.jit.ensure_built`` ran in the CLI's ``main``)."""
-    from swarm.faults.injector import rules_of_scenario
     from swarm.runtime.progress import Progress
 
     with Progress(sc.ticks, enabled=progress) as bar:
-        if rules or rules_of_scenario(sc)[0]:
+        if rules:
             from swarm.sim import faulted
 
             return faulted.run(sc, solver, rules=rules, progress=bar.update)
-        from swarm.sim import inprocess
+        from swarm.sim import inprocess  # hands a scenario with a [faults] table to faulted.run
 
         return inprocess.run(sc, solver, progress=bar.update)
 
