@@ -432,9 +432,8 @@ def ensure_built(announce: Callable[[str], None] | None = None) -> Path | None:
         return None
 
 
-if (
-    __name__ == "__main__"
-):  # python -m swarm.runtime.jit: build into SWARM_KERNELS_DIR, print the path
+# python -m swarm.runtime.jit [WORKDIR]: build into SWARM_KERNELS_DIR, print the path.
+if __name__ == "__main__":
     # Through the importable module: the kernel modules register their exports there, not in
     # this __main__.
     from swarm.runtime import jit as _jit
