@@ -106,11 +106,15 @@ class _ExactBase:
         """(lower, upper) bounds with round-off crossings lb_i > ub_i read as [ub_i, lb_i]."""
         return np.minimum(self._lb, self._ub), np.maximum(self._lb, self._ub)
 
-    def _infeasible_result(self, t0: int) -> QPResult:
+    def _nan_result(self, status: QPStatus, iters: int, t0: int) -> QPResult:
+        """A result with no solution: NaN x and multipliers, infinite residual."""
         nan_n = np.full(self.n, np.nan)
-        return QPResult(nan_n, QPStatus.PRIMAL_INFEASIBLE, 0, np.inf, np.nan,
-                        np.full(self.m, np.nan), nan_n.copy(), nan_n.copy(),
-                        (time.perf_counter_ns() - t0) * 1e-9)  # fmt: skip
+        t_s = (time.perf_counter_ns() - t0) * 1e-9
+        return QPResult(nan_n, status, iters, np.inf, np.nan, np.full(self.m, np.nan),
+                        nan_n.copy(), nan_n.copy(), t_s)  # fmt: skip
+
+    def _infeasible_result(self, t0: int) -> QPResult:
+        return self._nan_result(QPStatus.PRIMAL_INFEASIBLE, 0, t0)
 
     def _store(self, P, q, h, lb, ub) -> None:
         store_update((self._P, self._q, self._h, self._lb, self._ub), P, q, h, lb, ub)
@@ -118,10 +122,7 @@ class _ExactBase:
     def _finish(self, ok: bool, fail: QPStatus, x, y, ylb, yub, iters: int, t0: int) -> QPResult:
         """Certify (x, y, y_lb, y_ub) and package the result."""
         if x is None or not np.all(np.isfinite(x)):
-            nan_n = np.full(self.n, np.nan)
-            return QPResult(nan_n, fail if not ok else QPStatus.NUMERICAL_ERROR, iters, np.inf,
-                            np.nan, np.full(self.m, np.nan), nan_n.copy(), nan_n.copy(),
-                            (time.perf_counter_ns() - t0) * 1e-9)  # fmt: skip
+            return self._nan_result(fail if not ok else QPStatus.NUMERICAL_ERROR, iters, t0)
         d = (self._P, self._q, self._G, self._h, self._lb, self._ub)
         res = kkt_residual_nb(*d, x, y, ylb, yub, self._work)
         # A backend's "optimal" is trusted only with the certificate.
