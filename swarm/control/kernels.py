@@ -33,6 +33,9 @@ import numpy as np
 from swarm.control.mpc import fill_qp, plan_rollout_nb, policy_rollout_nb, shift_row_multipliers
 from swarm.control.observer import advance_nb, estimate_nb
 from swarm.model.tracking import tracking_error
+from swarm.model.unicycle import wrap_angle
+from swarm.qp.dual import dnn_kernel
+from swarm.qp.primal_dual import pdnn_kernel
 from swarm.qp.workspace import FIELDS, I_CHOL_OK, OFF0
 from swarm.runtime.jit import njit
 
@@ -181,3 +184,286 @@ def post_step_nb(cs, par, solved, x, y, preview, refs, ref, out):
         base = O_PLAN + 2 * (n_c - 1)
         out[base : base + 3 * k] = e_pred.ravel()
         out[base + 3 * (n_c - 1) : base + 3 * (n_c - 1) + 2 * k] = u_cs.ravel()
+
+
+# ---------------------------------------------------------------------------------------
+# Batched steps (swarm.control.batch): many controllers, one compiled call per tick.
+#
+# Row b of every array below is one controller (one UAV of one run): the arrays of
+# Controller (cs, par, out), its solver's workspace (fw, iw) and its MPC's QP (P, q, h, G, lb,
+# ub) stacked. Each row runs exactly Controller.step's arithmetic: pre_step_nb, the approach
+# test and law, the solver's setup or warm start, the solve and post_step_nb.
+# ---------------------------------------------------------------------------------------
+
+KIND_DNN, KIND_PDNN, KIND_EXACT = 0, 1, 2
+# apar: the approach law's parameters (swarm.control.approach) per row.
+A_EN, A_ENTER, A_EXIT, A_EXITH, A_KX, A_KY, A_KTH = 0, 1, 2, 3, 4, 5, 6
+N_APAR = 7
+NOT_RUN_CODE = 5  # QPStatus.NOT_RUN.value
+_K_G, _K_LB, _K_UB, _K_X, _K_Y, _K_XWARM, _K_INFO = (
+    [f[0] for f in FIELDS].index(k) for k in ("G", "lb", "ub", "x", "y", "xwarm", "info")
+)
+_I_CHOL_OK, _I_ROWS_OK, _I_SETUP, _I_RECORD, _I_XGIVEN = 1, 2, 6, 14, 15  # workspace header
+_F_RES, _F_ITERS = 0, 5
+
+
+@njit(cache=True)
+def _is_far_row(e0, e1, e2, far_now, apar):
+    """swarm.control.approach.is_far."""
+    if apar[A_EN] == 0.0:
+        return False
+    dist_m = math.hypot(e0, e1)
+    if far_now:
+        return not (dist_m < apar[A_EXIT] and abs(e2) < apar[A_EXITH])
+    return dist_m > apar[A_ENTER]
+
+
+@njit(cache=True)
+def _ws_setup(fw, iw, P, q, G, h, lb, ub):
+    """WorkspaceSolver.setup on validated data: load the QP, reset the warm start."""
+    o = iw[OFF0 : OFF0 + _N_FIELDS + 1]
+    n, m = q.shape[0], h.shape[0]
+    fw[o[_K_P] : o[_K_P + 1]] = P.reshape(n * n)
+    fw[o[_K_Q] : o[_K_Q + 1]] = q
+    fw[o[_K_G] : o[_K_G + 1]] = G.reshape(m * n)
+    fw[o[_K_H] : o[_K_H + 1]] = h
+    fw[o[_K_LB] : o[_K_LB + 1]] = lb
+    fw[o[_K_UB] : o[_K_UB + 1]] = ub
+    fw[o[_K_YWARM] : o[_K_YWARM + 1]] = 0.0
+    fw[o[_K_XWARM] : o[_K_XWARM + 1]] = 0.0
+    iw[_I_CHOL_OK] = 0
+    iw[_I_ROWS_OK] = 0
+    iw[_I_SETUP] = 1
+
+
+@njit(cache=True)
+def _pre_row(b, ws, FW, IW, CS, PAR, APAR, GAIN, ILBD, POSE, REF, P, Q, H, G, LB, UB, OUT,
+             setup, appr, status, nplan):  # fmt: skip
+    """Controller.step up to the solve for row b; False if the approach law flew (done)."""
+    fast = setup[b] != 0 and ws
+    PAR[b, P_WS] = 1.0 if fast else 0.0
+    pre_step_nb(FW[b], IW[b], CS[b], PAR[b], GAIN[b], ILBD[b], POSE[b], REF[b], P[b], Q[b],
+                H[b], OUT[b])  # fmt: skip
+    out = OUT[b]
+    e0, e1, e2 = out[O_E], out[O_E + 1], out[O_E + 2]
+    far = _is_far_row(e0, e1, e2, appr[b] != 0, APAR[b])
+    appr[b] = 1 if far else 0
+    if far:  # Controller._approach_step
+        par, apar, cs = PAR[b], APAR[b], CS[b]
+        v_r, w_r = REF[b, 3], REF[b, 4]
+        v = v_r * math.cos(e2) + apar[A_KX] * e0
+        w = w_r + v_r * (apar[A_KY] * e1 + apar[A_KTH] * math.sin(e2))
+        v = min(max(v, par[P_VMIN]), par[P_VMAX])
+        w = min(max(w, -par[P_WMAX]), par[P_WMAX])
+        u0 = v_r * math.cos(e2) - v
+        u1 = w_r - w
+        cs[C_U], cs[C_U + 1] = u0, u1
+        cs[C_PSET] = 0.0
+        cs[C_ZSET] = 0.0
+        out[O_U], out[O_U + 1], out[O_UC], out[O_UC + 1] = u0, u1, u0, u1
+        out[O_DHAT], out[O_DHAT + 1] = 0.0, 0.0
+        out[O_V], out[O_W] = v, w
+        status[b] = NOT_RUN_CODE
+        nplan[b] = 0
+        return False
+    if setup[b] == 0 and ws:
+        _ws_setup(FW[b], IW[b], P[b], Q[b], G[b], H[b], LB[b], UB[b])
+        setup[b] = 1
+    status[b] = -1  # a QP to solve
+    return True
+
+
+@njit(cache=True)
+def _post_row(b, x, y, CS, PAR, REF, PV, NPV, RF, NRF, OUT, status, nplan):
+    """Controller.step after the solve for row b (x (n,), y (m,) the solver's answer)."""
+    solved = status[b] == 0
+    n_c = int(PAR[b, P_NC])
+    mr = NRF[b] if solved and n_c >= 2 else 0
+    post_step_nb(CS[b], PAR[b], solved, x, y, PV[b, : NPV[b]], RF[b, :mr], REF[b], OUT[b])
+    NRF[b] = mr
+    nplan[b] = n_c - 1 if solved and n_c >= 2 else 0
+
+
+@njit(export="void(i8, i8[::1], f8[:, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], "
+              "f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1], "
+              "f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], "
+              "i8[::1], f8[:, :, ::1], i8[::1], i8[::1], i8[::1], i8[::1], i8[::1], "
+              "f8[:, ::1], i8[::1], f8[::1])")  # fmt: skip
+def batch_step_nb(kind, rows, FW, IW, CS, PAR, APAR, GAIN, ILBD, POSE, REF, P, Q, H, G, LB,
+                  UB, OUT, PV, NPV, RF, NRF, setup, appr, status, nplan, traj, iters,
+                  resid):  # fmt: skip
+    """Controller.step of every row in ``rows`` with a network solver (kind KIND_DNN or
+    KIND_PDNN), in one call. Per row b: POSE[b] (3,), REF[b] (5,) as in Controller.step;
+    PV[b, :NPV[b]] the preview (M, 2), RF[b, :NRF[b]] the policy's references (M', 5), NRF
+    set to the rows the policy used; setup/appr the controller's flags; writes OUT[b]
+    (kernels' out), status[b] (QPStatus value), nplan[b] (plan rows), iters[b], resid[b]."""
+    for t in range(rows.shape[0]):
+        b = rows[t]
+        if not _pre_row(b, True, FW, IW, CS, PAR, APAR, GAIN, ILBD, POSE, REF, P, Q, H, G, LB,
+                        UB, OUT, setup, appr, status, nplan):  # fmt: skip
+            NRF[b] = 0
+            iters[b] = 0
+            resid[b] = 0.0
+            continue
+        fw, iw = FW[b], IW[b]
+        if kind == KIND_PDNN:
+            iw[_I_RECORD] = 0
+            code = pdnn_kernel(fw, iw, traj)
+            iw[_I_XGIVEN] = 0
+        else:
+            code = dnn_kernel(fw, iw)
+        status[b] = code
+        o = iw[OFF0 : OFF0 + _N_FIELDS + 1]
+        iters[b] = int(fw[o[_K_INFO] + _F_ITERS])
+        resid[b] = fw[o[_K_INFO] + _F_RES]
+        _post_row(b, fw[o[_K_X] : o[_K_X + 1]], fw[o[_K_Y] : o[_K_Y + 1]], CS, PAR, REF, PV,
+                  NPV, RF, NRF, OUT, status, nplan)  # fmt: skip
+
+
+@njit(export="void(i8[::1], f8[:, ::1], i8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], "
+              "f8[:, :, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, :, ::1], f8[:, ::1], "
+              "f8[:, ::1], f8[:, :, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], i8[::1], i8[::1], "
+              "i8[::1], i8[::1])")  # fmt: skip
+def batch_pre_nb(rows, FW, IW, CS, PAR, APAR, GAIN, ILBD, POSE, REF, P, Q, H, G, LB, UB, OUT,
+                 setup, appr, status, nplan):  # fmt: skip
+    """The pre-step of every row in ``rows`` for a solver outside the kernels (exact): status[b]
+    is -1 where a QP is to be solved (P, Q, H filled), NOT_RUN where the approach law flew."""
+    for t in range(rows.shape[0]):
+        _pre_row(rows[t], False, FW, IW, CS, PAR, APAR, GAIN, ILBD, POSE, REF, P, Q, H, G, LB,
+                 UB, OUT, setup, appr, status, nplan)  # fmt: skip
+
+
+@njit(export="void(i8[::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], f8[:, ::1], "
+              "f8[:, :, ::1], i8[::1], f8[:, :, ::1], i8[::1], f8[:, ::1], i8[::1], "
+              "i8[::1])")  # fmt: skip
+def batch_post_nb(rows, X, Y, CS, PAR, REF, PV, NPV, RF, NRF, OUT, status, nplan):
+    """The post-step of every row in ``rows`` (status[b] the solve's QPStatus value; X[b],
+    Y[b] its answer)."""
+    for t in range(rows.shape[0]):
+        b = rows[t]
+        _post_row(b, X[b], Y[b], CS, PAR, REF, PV, NPV, RF, NRF, OUT, status, nplan)
+
+
+# ---------------------------------------------------------------------------------------
+# The bridging buffer (swarm.control.formation.BridgingBuffer) in array form, for the
+# batched faulted runs: rec[b, t] whether the predecessor's state of tick t arrived, st[b, t]
+# that state (5,), fls/fl the speeds flown over tick t if a later broadcast said so.
+# ---------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _applied_speeds(a, b, dt_s):
+    """swarm.control.formation.applied_speeds."""
+    dth = wrap_angle(b[2] - a[2])
+    chord = math.hypot(b[0] - a[0], b[1] - a[1])
+    arc = chord if abs(dth) < 1e-9 else chord * dth / (2.0 * math.sin(dth / 2.0))
+    return arc / dt_s, dth / dt_s
+
+
+@njit(cache=True)
+def _hermite_pose(a, b, span_s, f, out):
+    """swarm.control.formation.hermite_pose into out[:3] (same operations, same order)."""
+    v, _ = _applied_speeds(a, b, span_s)
+    m00, m01 = v * span_s * math.cos(a[2]), v * span_s * math.sin(a[2])
+    m10, m11 = v * span_s * math.cos(b[2]), v * span_s * math.sin(b[2])
+    f2, f3 = f * f, f * f * f
+    c0, c1, c2, c3 = 2 * f3 - 3 * f2 + 1, f3 - 2 * f2 + f, -2 * f3 + 3 * f2, f3 - f2
+    p0 = c0 * a[0] + c1 * m00 + c2 * b[0] + c3 * m10
+    p1 = c0 * a[1] + c1 * m01 + c2 * b[1] + c3 * m11
+    g0, g1, g2 = 6 * f2 - 6 * f, 3 * f2 - 4 * f + 1, 3 * f2 - 2 * f
+    t0 = g0 * (a[0] - b[0]) + g1 * m00 + g2 * m10
+    t1 = g0 * (a[1] - b[1]) + g1 * m01 + g2 * m11
+    still = math.hypot(t0, t1) < 1e-9  # standing still: interpolate the heading
+    theta = a[2] + f * wrap_angle(b[2] - a[2]) if still else math.atan2(t1, t0)
+    out[0], out[1], out[2] = p0, p1, wrap_angle(theta)
+
+
+@njit(cache=True)
+def _unicycle_exact(x, y, th, v, w, t_s, out):
+    """swarm.model.unicycle.unicycle_exact into out[:3]."""
+    if abs(w) < 1e-12:
+        out[0], out[1], out[2] = x + v * t_s * math.cos(th), y + v * t_s * math.sin(th), th
+        return
+    th1 = th + w * t_s
+    r = v / w
+    out[0] = x + r * (math.sin(th1) - math.sin(th))
+    out[1] = y - r * (math.cos(th1) - math.cos(th))
+    out[2] = th1
+
+
+@njit(cache=True)
+def _fly(s, t_s, ref):
+    """swarm.control.formation.fly_state into ref (5,)."""
+    _unicycle_exact(s[0], s[1], s[2], s[3], s[4], t_s, ref)
+    ref[2] = wrap_angle(ref[2])
+    ref[3], ref[4] = s[3], s[4]
+
+
+@njit(export="void(i8[::1], i8, i8, i8, f8, u1[:, ::1], f8[:, :, ::1], u1[:, ::1], "
+              "f8[:, :, ::1], i8[::1], f8[:, ::1], i8[::1], i8[::1], f8[:, :, ::1], "
+              "i8[::1])")  # fmt: skip
+def batch_bridge_nb(rows, k, gap, n_up, dt_s, rec, st, fls, fl, latest, REF, HAS, STALE, AHEAD,
+                    NAHEAD):  # fmt: skip
+    """BridgingBuffer.reference(k) and .upcoming(k, n_up) of every row in ``rows``, for
+    k >= gap (the start-up history is the caller's): REF[b] (5,), HAS[b] 0 if nothing was
+    received yet, STALE[b] the dead-reckoned ticks; AHEAD[b, :NAHEAD[b]] the references of
+    ticks k+1 .. known now. latest[b]: the newest tick received (-1: none)."""
+    tmp = np.empty(3)
+    for t in range(rows.shape[0]):
+        b = rows[t]
+        r, s, ref = rec[b], st[b], REF[b]
+        j = k - gap
+        HAS[b] = 1
+        if latest[b] < 0:
+            HAS[b] = 0
+        elif r[j]:
+            ref[:] = s[j]
+            STALE[b] = 0
+        else:
+            j0 = j - 1
+            while j0 >= 0 and not r[j0]:
+                j0 -= 1
+            j1 = j + 1
+            while j1 <= latest[b] and not r[j1]:
+                j1 += 1
+            after = j1 <= latest[b]
+            if j0 < 0:  # nothing before j: the first state run back (PredecessorBuffer)
+                _fly(s[j1], (j - j1) * dt_s, ref)
+                STALE[b] = j1 - j
+            elif not after and j - j0 > 8:  # MAX_BRIDGE_TICKS: plain dead reckoning
+                _fly(s[j0], (j - j0) * dt_s, ref)
+                STALE[b] = j - j0
+            else:
+                a = s[j0]
+                if after:
+                    bb = s[j1]
+                    f = (j - j0) / (j1 - j0)
+                    _hermite_pose(a, bb, (j1 - j0) * dt_s, f, tmp)
+                    if fls[b, j]:
+                        vw0, vw1 = fl[b, j, 0], fl[b, j, 1]
+                    else:
+                        vw0 = (1.0 - f) * a[3] + f * bb[3]
+                        vw1 = (1.0 - f) * a[4] + f * bb[4]
+                else:
+                    dv, dw = 0.0, 0.0
+                    for tt in range(j0 - 1, j0 - 9, -1):
+                        if tt >= 0 and r[tt] and r[tt + 1]:
+                            v, w = _applied_speeds(s[tt], s[tt + 1], dt_s)
+                            dv, dw = v - s[tt, 3], w - s[tt, 4]
+                            break
+                    v, w = a[3] + dv, a[4] + dw
+                    _unicycle_exact(a[0], a[1], a[2], v, w, (j - j0) * dt_s, tmp)
+                    if fls[b, j]:
+                        vw0, vw1 = fl[b, j, 0], fl[b, j, 1]
+                    else:
+                        vw0, vw1 = v, w
+                ref[0], ref[1], ref[2] = tmp[0], tmp[1], wrap_angle(tmp[2])
+                ref[3], ref[4] = vw0, vw1
+                STALE[b] = j - j0
+        m = 0
+        for jj in range(k + 1 - gap, k + 1 - gap + n_up):
+            if jj > latest[b] or not r[jj]:
+                break
+            AHEAD[b, m] = s[jj]
+            m += 1
+        NAHEAD[b] = m
