@@ -1,4 +1,8 @@
-"""``swarm recover FILE [--out OUT]``: restore a finalised MCAP from a truncated recording."""
+"""``swarm recover FILE [--out OUT]``: restore a finalised MCAP from a truncated recording.
+
+Exit 0 for a complete or cut-short source (the readable prefix is written); exit 2 with one
+line for a source that is not MCAP (nothing written) or is corrupt before its end (the records
+before the corrupt one are written, the line says what is wrong and how much was kept)."""
 
 from __future__ import annotations
 
@@ -6,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from swarm.recording.reader import recover
+from swarm.recording.reader import RecordingError, recover
 
 __all__ = ["default_output", "recover_main"]
 
@@ -24,8 +28,14 @@ def recover_main(args: argparse.Namespace) -> int:
     dst = Path(args.out) if args.out else default_output(src)
     try:
         rep = recover(src, dst)
+    except RecordingError as exc:  # not MCAP at all: nothing written
+        print(f"swarm recover: error: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"swarm recover: error: {src}: {exc}", file=sys.stderr)
+        return 2
+    if rep.corruption:  # corrupt, not only cut short: what was before it is kept, exit 2
+        print(f"swarm recover: error: {rep.corruption}; wrote them to {dst}", file=sys.stderr)
         return 2
     state = "was complete" if rep.source_complete else f"lost {rep.lost_tail_bytes} tail bytes"
     print(f"recovered {rep.messages} messages in {rep.chunks} chunks ({state}) -> {dst}")

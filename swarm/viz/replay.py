@@ -58,13 +58,14 @@ def replay(
 ) -> float:
     """Log the recording at `path` to the chosen sink; returns the seconds it took. With
     `serve_web`, `on_url(url)` is called with the web viewer's address once it is served."""
-    import rerun as rr
-
     from swarm.recording.arrays import load_recording
-    from swarm.viz import view as viz
 
     t0 = time.perf_counter()
-    rec = load_recording(path)
+    rec = load_recording(path)  # first: a bad file is reported before Rerun is imported
+    import rerun as rr
+
+    from swarm.viz import view as viz
+
     bp = viz.blueprint()
     rr.init(viz.APP_ID, recording_id=rec.run_id or path.stem, spawn=False)
     if save is not None:
@@ -98,10 +99,16 @@ def main(args: argparse.Namespace) -> int:
     def show(url: str) -> None:
         print(f"swarm replay: open {url}", flush=True)
 
+    from swarm.recording.reader import RecordingError, cli_reading
+
     try:
-        dt = replay(
-            path, save=args.save, serve_web=args.serve_web, connect=args.connect, on_url=show
-        )
+        with cli_reading("swarm replay"):  # a file cut short: one warning line, then the replay
+            dt = replay(
+                path, save=args.save, serve_web=args.serve_web, connect=args.connect, on_url=show
+            )
+    except RecordingError as exc:  # corrupt or hostile: its message names the file and byte
+        print(f"swarm replay: error: {exc}", file=sys.stderr)
+        return 2
     except (ValueError, RuntimeError) as exc:
         print(f"swarm replay: error: {path}: {exc}", file=sys.stderr)
         return 2
