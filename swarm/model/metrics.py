@@ -6,6 +6,8 @@ simulation or a recording.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -34,8 +36,25 @@ class RunSummary:
     min_separation_m: float
     uavs: list[UavMetrics]
 
+    @property
+    def string_stability_ratios(self) -> list[float]:
+        """(N - 1,) RMS error ratio of each follower to its predecessor (see
+        :func:`string_stability_ratios`), over `uavs` in their order (the chain's for a run
+        whose membership does not change)."""
+        return string_stability_ratios([u.rms_error_m for u in self.uavs])
+
+    @property
+    def string_stability_max_ratio(self) -> float:
+        """The largest of :attr:`string_stability_ratios` (NaN for fewer than 2 UAVs)."""
+        return max_string_ratio(self.string_stability_ratios)
+
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The fields as a JSON-ready dict, plus the derived ``string_stability_ratios``
+        and ``string_stability_max_ratio``."""
+        out = asdict(self)
+        out["string_stability_ratios"] = self.string_stability_ratios
+        out["string_stability_max_ratio"] = self.string_stability_max_ratio
+        return out
 
     def uav(self, uav_id: int) -> UavMetrics:
         return next(u for u in self.uavs if u.id == uav_id)
@@ -87,35 +106,115 @@ def uav_metrics(
     )
 
 
+# Below this many UAVs all pairs of a tick are compared at once; above, a KD-tree per tick
+# finds the candidate pairs (the all-pairs array is K N^2: 2 GB for N = 1000, K = 240).
+_BRUTE_FORCE_MAX_N = 64
+
+
+def string_stability_ratios(rms_error_m: Sequence[float]) -> list[float]:
+    """RMS tracking-error ratio between consecutive UAVs along the chain.
+
+    In the leader-follower chain each follower i tracks the broadcast state of its
+    predecessor i - 1 (the leader tracks the mission trajectory), so a tracking error of
+    UAV i - 1 is a disturbance on UAV i's reference. The chain is *string stable* when such
+    errors are not amplified as they propagate down the chain: ‖e_i‖ <= ‖e_{i-1}‖ for every
+    i, in some signal norm of the position tracking error e_i(t) = (x_e, y_e) of UAV i (the
+    paper's eq 6 in the body frame). The norm here is the RMS over the run's ticks,
+    ``rms_error_m`` of :class:`UavMetrics` (sqrt(mean_k ‖e_i(k)‖²), the discrete L2 norm
+    divided by sqrt(K)), and the measure is
+
+        r_i = rms_i / rms_{i-1},   i = 2..N (chain positions, 1 the leader),
+
+    r_i <= 1 for all i meaning no growth along the chain; the maximum of r_i is the worst
+    amplification (:func:`max_string_ratio`). A ratio over a zero RMS is inf (0/0: NaN).
+
+    Parameters
+    ----------
+    rms_error_m : (N,) float [m]
+        Each UAV's RMS position error, in chain order.
+
+    Returns
+    -------
+    list of float, length max(N - 1, 0)
+        r_2 .. r_N (dimensionless).
+    """
+    rms = np.asarray(rms_error_m, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return [float(r) for r in rms[1:] / rms[:-1]]
+
+
+def max_string_ratio(ratios: Sequence[float]) -> float:
+    """The largest string-stability ratio (NaN ones ignored); NaN if there is none."""
+    vals = [r for r in ratios if not math.isnan(r)]
+    return max(vals) if vals else float("nan")
+
+
 def min_separation(positions_m: np.ndarray) -> float:
     """Smallest distance between any two UAVs at any tick. positions_m : (K, N, 2) [m]
-    (NaN where a UAV is absent)."""
+    (NaN where a UAV is absent).
+
+    Each distance is ``np.hypot`` of the coordinate differences, so the value is the same
+    whether all pairs are compared (N <= 64) or a KD-tree picks the candidate pairs: per tick
+    every pair within the tree's nearest-neighbour distance (plus a relative 1e-9, more than
+    the tree's rounding) is measured with hypot and the smallest taken."""
     n = positions_m.shape[1]
     if n < 2:
         return float("inf")
-    diff = positions_m[:, :, None, :] - positions_m[:, None, :, :]
-    d = np.hypot(diff[..., 0], diff[..., 1])
+    if n <= _BRUTE_FORCE_MAX_N:
+        return _min_separation_pairs(positions_m)
+    from scipy.spatial import cKDTree
+
+    best = float("inf")
+    for p in positions_m:
+        p = p[np.isfinite(p).all(axis=1)]
+        if len(p) < 2:
+            continue
+        tree = cKDTree(p)
+        d, _ = tree.query(p, k=2)
+        nearest = float(d[:, 1].min())
+        if not np.isfinite(nearest):
+            continue
+        pairs = tree.query_pairs(nearest * (1 + 1e-9) + 1e-300, output_type="ndarray")
+        diff = p[pairs[:, 0]] - p[pairs[:, 1]]
+        best = min(best, float(np.hypot(diff[:, 0], diff[:, 1]).min()))
+    return best
+
+
+def _min_separation_pairs(positions_m: np.ndarray) -> float:
+    """min_separation comparing all pairs of every tick (a block of ticks at a time)."""
+    n = positions_m.shape[1]
     iu = np.triu_indices(n, 1)
-    vals = d[:, iu[0], iu[1]]
-    return float(np.nanmin(vals)) if np.isfinite(vals).any() else float("inf")
+    best = float("inf")
+    step = max(1, 2_000_000 // (n * n))
+    for k0 in range(0, positions_m.shape[0], step):
+        block = positions_m[k0 : k0 + step]
+        diff = block[:, :, None, :] - block[:, None, :, :]
+        vals = np.hypot(diff[..., 0], diff[..., 1])[:, iu[0], iu[1]]
+        if np.isfinite(vals).any():
+            best = min(best, float(np.nanmin(vals)))
+    return best
 
 
 def format_table(summary: RunSummary) -> str:
-    """The summary as a fixed-width text table."""
+    """The summary as a fixed-width text table; ``rms/pred``: the string-stability ratio
+    (:func:`string_stability_ratios`) of each follower."""
     head = (
         f"scenario {summary.scenario}  solver {summary.solver}  ticks {summary.ticks}  "
-        f"wall {summary.wall_time_s:.3f} s  min separation {summary.min_separation_m:.2f} m\n"
+        f"wall {summary.wall_time_s:.3f} s  min separation {summary.min_separation_m:.2f} m  "
+        f"max string ratio {summary.string_stability_max_ratio:.3f}\n"
     )
     cols = (
         "uav  rms [m]   rms 2nd half [m]  final [m]   max u viol  iters p50/p99/max"
-        "   solve p50/p99 [us]"
+        "   solve p50/p99 [us]  rms/pred"
     )
     lines = [head + cols]
-    for u in summary.uavs:
-        lines.append(
+    ratios = ["", *(f"{r:8.3f}" for r in summary.string_stability_ratios)]
+    for u, ratio in zip(summary.uavs, ratios, strict=True):
+        line = (
             f"{u.id:>3}  {u.rms_error_m:8.4f}  {u.rms_error_second_half_m:16.3e}  "
             f"{u.final_error_m:9.3e}  {u.max_u_violation:10.2e}  "
             f"{u.solver_iterations_p50:5.0f}/{u.solver_iterations_p99:5.0f}/{u.solver_iterations_max:<6d}"
-            f"  {u.solve_time_p50_s * 1e6:7.1f}/{u.solve_time_p99_s * 1e6:7.1f}"
+            f"  {u.solve_time_p50_s * 1e6:7.1f}/{u.solve_time_p99_s * 1e6:7.1f}  {ratio:>8}"
         )
+        lines.append(line.rstrip())
     return "\n".join(lines)

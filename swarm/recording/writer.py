@@ -28,17 +28,35 @@ import contextlib
 import importlib.metadata
 import os
 import signal
+import struct
 import subprocess
 import sys
 import threading
 import time
+import zlib
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType, TracebackType
-from typing import Any, Final, Literal
+from typing import Any, BinaryIO, Final, Literal
 
+import lz4.frame
+import numpy as np
+import zstandard
 from google.protobuf.message import Message
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    DataEnd,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+from mcap.records import Header as McapHeader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
@@ -49,7 +67,9 @@ from swarm.wire import messages as sm
 __all__ = [
     "DEFAULT_CHUNK_SIZE",
     "METADATA_NAME",
+    "RECORD_HEAD_BYTES",
     "TF_TOPIC",
+    "BulkMcapWriter",
     "McapRecorder",
     "RecorderClosedError",
     "RecorderStats",
@@ -74,6 +94,8 @@ MCAP_MAGIC: Final = b"\x89MCAP0\r\n"
 MAX_RECORD_BYTES: Final = 1 << 31
 # Size of a Message record's fixed part (opcode, length, channel id, sequence, two times).
 _MESSAGE_OVERHEAD: Final = 1 + 8 + 2 + 4 + 8 + 8
+RECORD_HEAD_BYTES: Final = _MESSAGE_OVERHEAD
+"""Bytes of a Message record before its data (`BulkMcapWriter.write_batch`'s heads_reserved)."""
 
 _COMPRESSION: Final = {
     "zstd": CompressionType.ZSTD,
@@ -174,7 +196,8 @@ class McapRecorder:
 
     `chunk_size`: uncompressed bytes per chunk; `flush_interval_s`: a chunk with messages older
     than this is written out at the next `write`/`maybe_flush` (None: size only);
-    `derive_poses`: also write foxglove poses for Measurement/AgentState (see module doc).
+    `derive_poses`: also write foxglove poses for Measurement/AgentState (see module doc);
+    `file`: a binary file already open for writing at `path` (closed with the recorder).
     """
 
     def __init__(
@@ -186,6 +209,7 @@ class McapRecorder:
         flush_interval_s: float | None = 1.0,
         derive_poses: bool = True,
         compression: Literal["zstd", "lz4", "none"] = "zstd",
+        file: BinaryIO | None = None,
     ) -> None:
         if chunk_size <= 0:
             raise ValueError(f"chunk_size must be positive, got {chunk_size}")
@@ -209,7 +233,9 @@ class McapRecorder:
         self._pending_bytes = 0
         self._pending_messages = 0
         self._pending_since_ns = 0
-        self._file = open(self.path, "wb")  # noqa: SIM115 - owned by this object, closed in close()
+        # `file`: opened by the caller at `path` (`swarm record`: a new file, never another's);
+        # owned from here on, as one opened here.
+        self._file = file if file is not None else open(self.path, "wb")  # noqa: SIM115
         try:
             # The writer's own chunking is disabled (huge chunk_size): chunks are cut here, so
             # each one is flushed to the OS as soon as it is complete and counted exactly.
@@ -410,6 +436,379 @@ class McapRecorder:
             uid, stamp = msg.header.uav_id, msg.header.stamp_ns
             pose = fp.pose_in_frame(msg.x_m, msg.y_m, msg.theta_rad, stamp)
             self._write_one(state_pose_topic(uid), pose, log_time_ns, publish_time_ns)
+
+
+# --- bulk writing -------------------------------------------------------------------------------
+
+# Packed (unaligned) little-endian layouts of the records built with numpy (MCAP spec).
+_MESSAGE_HEAD = np.dtype(
+    [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")]
+)  # a Message record before its data: _MESSAGE_OVERHEAD bytes
+_INDEX_HEAD = np.dtype([("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("rl", "<u4")])
+_INDEX_ENTRY = np.dtype([("log", "<u8"), ("off", "<u8")])
+_CHANNEL_OFFSET = np.dtype([("ch", "<u2"), ("off", "<u8")])
+assert _MESSAGE_HEAD.itemsize == _MESSAGE_OVERHEAD
+
+
+def gather_segments(src: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """The segments ``src[starts[j] : starts[j] + lengths[j]]`` one after the other, as one
+    array (a vectorised ``b"".join``). src : (S,) uint8; starts, lengths : (M,) int."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.uint8)
+    # int32 indices where they suffice: half the memory and time of int64
+    it = np.int32 if max(total, len(src)) < 2**31 else np.int64
+    out_start = np.cumsum(lengths) - lengths
+    idx = np.repeat((np.asarray(starts, dtype=np.int64) - out_start).astype(it), lengths)
+    idx += np.arange(total, dtype=it)
+    return src[idx]
+
+
+class BulkMcapWriter:
+    """Writes an MCAP file from messages already serialised, many per call: `swarm sim`'s
+    outputs (`swarm.recording.outputs.write_mcap`). A context manager that owns the file.
+
+    The file is laid out as `McapRecorder`'s: a "swarm" metadata record (`default_metadata`
+    plus the caller's), protobuf schemas (FileDescriptorSets) and channels inside the chunk
+    where they are first used, zstd/lz4 chunks with a MessageIndex per channel after each,
+    and a summary (schemas, channels, statistics, chunk and metadata indexes, summary
+    offsets) with its CRC. Unlike the recorder it writes no derived poses by itself (the
+    caller encodes those as any other message). A chunk is written out after the message that
+    brings it to `chunk_size` bytes, as the recorder does. The Message, MessageIndex and
+    ChunkIndex records are built with numpy, so a call costs a few array operations per
+    chunk whatever the number of messages in it.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        metadata: Mapping[str, str],
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        compression: Literal["zstd", "lz4", "none"] = "zstd",
+        zstd_level: int = 3,
+    ) -> None:
+        if chunk_size <= 0:
+            raise ValueError(f"chunk_size must be positive, got {chunk_size}")
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {sorted(_COMPRESSION)}")
+        self.path = Path(path)
+        self._chunk_size = chunk_size
+        self._compression = "" if compression == "none" else compression
+        self._zstd = zstandard.ZstdCompressor(level=zstd_level) if compression == "zstd" else None
+        self._schemas: dict[str, int] = {}  # type full name -> schema id
+        self._schema_records: list[Schema] = []
+        self._channel_records: list[Channel] = []
+        self._topics: dict[str, tuple[int, str]] = {}  # topic -> (channel id, type name)
+        self._sequence = np.zeros(1, dtype=np.int64)  # next sequence number by channel id
+        self._counts = np.zeros(1, dtype=np.int64)  # messages by channel id
+        self._time_range: tuple[int, int] | None = None
+        self._chunk_indexes: list[bytes] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        # the open chunk: its non-message records and message batches, in file order
+        self._pending: list[np.ndarray] = []
+        self._pending_bytes = 0
+        self._pending_meta: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # ch, log, off
+        self._closed = False
+        self._file = open(self.path, "wb")  # noqa: SIM115 - owned by this object, closed in close()
+        try:
+            self._file.write(MCAP_MAGIC)
+            b = RecordBuilder()
+            McapHeader(profile="", library=f"swarm/{package_version('swarm')}").write(b)
+            self._file.write(b.end())
+            md = default_metadata()
+            md.update({str(k): str(v) for k, v in metadata.items()})
+            self._write_metadata(METADATA_NAME, md)
+        except BaseException:
+            self._file.close()
+            raise
+
+    def __enter__(self) -> BulkMcapWriter:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        """True once the file is finalised and closed."""
+        return self._closed
+
+    def channel(self, topic: str, cls: type[Message]) -> int:
+        """The channel id of `topic` carrying messages of class `cls`, registered (with its
+        schema) in the open chunk on first use. A topic keeps its first type (ValueError)."""
+        type_name = cls.DESCRIPTOR.full_name
+        entry = self._topics.get(topic)
+        if entry is not None:
+            if entry[1] != type_name:
+                raise ValueError(f"topic {topic!r} carries {entry[1]}, cannot write {type_name}")
+            return entry[0]
+        b = RecordBuilder()
+        schema_id = self._schemas.get(type_name)
+        if schema_id is None:
+            schema_id = len(self._schemas) + 1
+            data = build_file_descriptor_set(cls).SerializeToString()
+            schema = Schema(
+                id=schema_id, name=type_name, encoding=SchemaEncoding.Protobuf, data=data
+            )
+            schema.write(b)
+            self._schemas[type_name] = schema_id
+            self._schema_records.append(schema)
+        channel_id = len(self._topics) + 1
+        if channel_id > 0xFFFF:
+            raise ValueError(f"an MCAP file holds at most 65535 channels ({topic!r})")
+        channel = Channel(
+            id=channel_id, topic=topic, message_encoding=MessageEncoding.Protobuf,
+            metadata={}, schema_id=schema_id,
+        )  # fmt: skip
+        channel.write(b)
+        self._channel_records.append(channel)
+        self._topics[topic] = (channel_id, type_name)
+        self._add_pending(np.frombuffer(b.end(), dtype=np.uint8))
+        return channel_id
+
+    def write_batch(
+        self,
+        channel_id: np.ndarray,
+        log_time_ns: np.ndarray,
+        data: np.ndarray | bytes,
+        lengths: np.ndarray,
+        publish_time_ns: np.ndarray | None = None,
+        *,
+        heads_reserved: bool = False,
+    ) -> None:
+        """Messages j = 0..M-1 in file order: `data` (S,) uint8 holds their serialised bytes
+        one after the other, `lengths` (M,) how many are each's; `channel_id` (M,) from
+        `channel`, `log_time_ns` (M,) and `publish_time_ns` (M,) (default: the log time)
+        integer ns in 0..2**63-1. With `heads_reserved`, each message's bytes are preceded by
+        RECORD_HEAD_BYTES of room (counted in `lengths`) that this fills with the record's
+        head in place, saving a copy of the data. Sequence numbers count per channel from 0,
+        as the recorder gives them. Chunks are written out as they fill (see the class)."""
+        if self._closed:
+            raise RecorderClosedError(f"{self.path} is closed")
+        ch = np.asarray(channel_id, dtype=np.int64)
+        log = np.asarray(log_time_ns, dtype=np.int64)
+        pub = log if publish_time_ns is None else np.asarray(publish_time_ns, dtype=np.int64)
+        lengths = np.asarray(lengths, dtype=np.int64)
+        data = np.frombuffer(data, dtype=np.uint8) if isinstance(data, bytes) else data
+        m = len(ch)
+        if heads_reserved and m and int(lengths.min()) < _MESSAGE_OVERHEAD:
+            raise ValueError("write_batch: a message shorter than its reserved record head")
+        if not (len(log) == len(pub) == len(lengths) == m) or int(lengths.sum()) != len(data):
+            raise ValueError("write_batch: channel_id, times and lengths differ in length, or "
+                             "lengths do not add up to len(data)")  # fmt: skip
+        if m == 0:
+            return
+        if ch.min() < 1 or ch.max() > len(self._topics):
+            raise ValueError("write_batch: a channel id that channel() did not give")
+        for name, t in (("log_time_ns", log), ("publish_time_ns", pub)):
+            if t.min() < 0:
+                raise ValueError(f"{name} must be in 0..2**63-1, got {int(t.min())}")
+        n_ch = len(self._topics) + 1
+        if len(self._counts) < n_ch:
+            grow = n_ch - len(self._counts)
+            self._counts = np.concatenate([self._counts, np.zeros(grow, dtype=np.int64)])
+            self._sequence = np.concatenate([self._sequence, np.zeros(grow, dtype=np.int64)])
+        # sequence = the channel's count so far + the message's rank among its channel's here
+        order = np.argsort(ch, kind="stable")
+        sorted_ch = ch[order]
+        first = np.searchsorted(sorted_ch, sorted_ch, side="left")
+        seq = np.empty(m, dtype=np.int64)
+        seq[order] = self._sequence[sorted_ch] + (np.arange(m) - first)
+        per_ch = np.bincount(ch, minlength=len(self._counts))
+        self._sequence = (self._sequence + per_ch) & 0xFFFFFFFF
+        self._counts += per_ch
+        head = np.empty(m, dtype=_MESSAGE_HEAD)
+        head["op"] = int(Opcode.MESSAGE)
+        data_len = lengths - _MESSAGE_OVERHEAD if heads_reserved else lengths
+        head["len"] = data_len + (_MESSAGE_OVERHEAD - 9)
+        head["ch"], head["seq"] = ch, seq & 0xFFFFFFFF
+        head["log"], head["pub"] = log, pub
+        if heads_reserved:  # the heads into their room
+            records = data
+            at = np.cumsum(lengths) - lengths
+            records[at[:, None] + np.arange(_MESSAGE_OVERHEAD)] = head.view(np.uint8).reshape(
+                m, _MESSAGE_OVERHEAD
+            )
+            rec_len = lengths
+        else:  # records = head_j + data_j: one gather from [heads..., data...]
+            src = np.concatenate([head.view(np.uint8), data])
+            data_start = m * _MESSAGE_OVERHEAD + np.cumsum(lengths) - lengths
+            starts = np.empty(2 * m, dtype=np.int64)
+            sizes = np.empty(2 * m, dtype=np.int64)
+            starts[0::2], sizes[0::2] = np.arange(m) * _MESSAGE_OVERHEAD, _MESSAGE_OVERHEAD
+            starts[1::2], sizes[1::2] = data_start, lengths
+            records = gather_segments(src, starts, sizes)
+            rec_len = lengths + _MESSAGE_OVERHEAD
+        lo, hi = int(log.min()), int(log.max())
+        tr = self._time_range
+        self._time_range = (lo, hi) if tr is None else (min(tr[0], lo), max(tr[1], hi))
+        # Into the open chunk up to the message that fills it (as the recorder's rule: a chunk
+        # is written out once it holds chunk_size bytes), then into the next.
+        end = np.cumsum(rec_len)  # each record's end in `records`
+        pos = 0
+        while pos < m:
+            base = int(end[pos - 1]) if pos else 0
+            room = self._chunk_size - self._pending_bytes
+            stop = min(int(np.searchsorted(end, base + room, side="left")), m - 1) + 1
+            offsets = self._pending_bytes + (end[pos:stop] - rec_len[pos:stop]) - base
+            self._pending_meta.append((ch[pos:stop], log[pos:stop], offsets))
+            self._add_pending(records[base : int(end[stop - 1])])
+            pos = stop
+            if self._pending_bytes >= self._chunk_size:
+                self._finish_chunk()
+
+    def write_message(
+        self, topic: str, message: Message, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
+        """One protobuf message on `topic` (a `write_batch` of one)."""
+        data = message.SerializeToString()
+        ch = self.channel(topic, type(message))
+        pub = log_time_ns if publish_time_ns is None else publish_time_ns
+        self.write_batch(np.array([ch]), np.array([log_time_ns]), data, np.array([len(data)]),
+                         np.array([pub]))  # fmt: skip
+
+    def close(self) -> None:
+        """Write out the open chunk, the summary and the footer, and close the file;
+        idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._finish_chunk()
+            b = RecordBuilder()
+            DataEnd(data_section_crc=0).write(b)
+            self._file.write(b.end())
+            self._write_summary()
+        finally:
+            self._file.close()
+
+    # internals -----------------------------------------------------------------------------
+
+    def _add_pending(self, records: np.ndarray) -> None:
+        self._pending.append(records)
+        self._pending_bytes += len(records)
+
+    def _write_metadata(self, name: str, data: dict[str, str]) -> None:
+        b = RecordBuilder()
+        Metadata(name=name, metadata=data).write(b)
+        raw = b.end()
+        self._metadata_indexes.append(
+            MetadataIndex(offset=self._file.tell(), length=len(raw), name=name)
+        )
+        self._file.write(raw)
+
+    def _finish_chunk(self) -> None:
+        if not self._pending_meta:  # no message: the channel records wait for one
+            return
+        body = np.concatenate(self._pending).tobytes()
+        ch = np.concatenate([m[0] for m in self._pending_meta])
+        log = np.concatenate([m[1] for m in self._pending_meta])
+        off = np.concatenate([m[2] for m in self._pending_meta])
+        if self._compression == "zstd":
+            packed = self._zstd.compress(body)
+        elif self._compression == "lz4":
+            packed = lz4.frame.compress(body)
+        else:
+            packed = body
+        start, end = int(log.min()), int(log.max())
+        chunk = Chunk(
+            message_start_time=start, message_end_time=end, uncompressed_size=len(body),
+            uncompressed_crc=zlib.crc32(body), compression=self._compression, data=packed,
+        )  # fmt: skip
+        b = RecordBuilder()
+        chunk.write(b)
+        raw = b.end()
+        chunk_offset = self._file.tell()
+        self._file.write(raw)
+        index_offset = chunk_offset + len(raw)
+        index, channels, index_at = _message_indexes(ch, log, off)
+        self._file.write(index)
+        offsets = np.empty(len(channels), dtype=_CHANNEL_OFFSET)
+        offsets["ch"], offsets["off"] = channels, index_offset + index_at
+        comp = self._compression.encode()
+        self._chunk_indexes.append(b"".join([
+            struct.pack("<BQQQQQI", Opcode.CHUNK_INDEX,
+                        8 * 4 + 4 + offsets.nbytes + 8 + 4 + len(comp) + 16,
+                        start, end, chunk_offset, len(raw), offsets.nbytes),
+            offsets.tobytes(),
+            struct.pack("<QI", len(index), len(comp)), comp,
+            struct.pack("<QQ", len(packed), len(body)),
+        ]))  # fmt: skip
+        self._file.flush()
+        self._pending, self._pending_meta, self._pending_bytes = [], [], 0
+
+    def _write_summary(self) -> None:
+        summary_start = self._file.tell()
+        parts: list[bytes] = []
+        groups: list[tuple[Opcode, int, int]] = []
+        size = 0
+
+        def group(opcode: Opcode, records: list[bytes]) -> None:
+            nonlocal size
+            data = b"".join(records)
+            groups.append((opcode, summary_start + size, len(data)))
+            parts.append(data)
+            size += len(data)
+
+        def built(records: Sequence[Any]) -> list[bytes]:
+            b = RecordBuilder()
+            for r in records:
+                r.write(b)
+            return [b.end()]
+
+        counts = {int(c): int(n) for c, n in enumerate(self._counts) if n}
+        start, end = self._time_range or (0, 0)
+        stats = Statistics(
+            message_count=int(self._counts.sum()), schema_count=len(self._schema_records),
+            channel_count=len(self._channel_records), attachment_count=0,
+            metadata_count=len(self._metadata_indexes), chunk_count=len(self._chunk_indexes),
+            message_start_time=start, message_end_time=end, channel_message_counts=counts,
+        )  # fmt: skip
+        group(Opcode.SCHEMA, built(self._schema_records))
+        group(Opcode.CHANNEL, built(self._channel_records))
+        group(Opcode.STATISTICS, built([stats]))
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, [])
+        group(Opcode.METADATA_INDEX, built(self._metadata_indexes))
+        offsets_start = summary_start + size
+        group_offsets = [SummaryOffset(group_opcode=o, group_start=s, group_length=n)
+                         for o, s, n in groups]  # fmt: skip
+        summary = b"".join(parts) + built(group_offsets)[0]
+        footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(summary))
+        self._file.write(summary + footer_head + struct.pack("<I", crc) + MCAP_MAGIC)
+
+
+def _message_indexes(
+    ch: np.ndarray, log: np.ndarray, off: np.ndarray
+) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """The MessageIndex records of a chunk whose messages (file order) are on channels `ch`
+    (M,) at log times `log` (M,) and offsets `off` (M,) in the uncompressed chunk: one record
+    per channel (ascending id), entries in file order. Returns (the records' bytes, the
+    channel ids (U,), each record's offset (U,) in those bytes)."""
+    order = np.argsort(ch, kind="stable")
+    channels, first, count = np.unique(ch[order], return_index=True, return_counts=True)
+    head = np.empty(len(channels), dtype=_INDEX_HEAD)
+    head["op"] = int(Opcode.MESSAGE_INDEX)
+    head["len"] = 2 + 4 + 16 * count
+    head["ch"], head["rl"] = channels, 16 * count
+    entry = np.empty(len(ch), dtype=_INDEX_ENTRY)
+    entry["log"], entry["off"] = log[order], off[order]
+    hsize, esize = _INDEX_HEAD.itemsize, _INDEX_ENTRY.itemsize
+    at = np.arange(len(channels)) * hsize + first * esize  # each record's start
+    src = np.concatenate([head.view(np.uint8), entry.view(np.uint8)])
+    starts = np.empty(2 * len(channels), dtype=np.int64)
+    sizes = np.empty(2 * len(channels), dtype=np.int64)
+    starts[0::2], sizes[0::2] = np.arange(len(channels)) * hsize, hsize
+    starts[1::2], sizes[1::2] = head.nbytes + first * esize, count * esize
+    return gather_segments(src, starts, sizes).tobytes(), channels, at
 
 
 # --- signals ------------------------------------------------------------------------------------

@@ -50,6 +50,7 @@ def run(
     leader_ref = trajectory_of(sc)
     log = TickLog(k_total, n, world.states)
     cmds = np.zeros((n, 2))
+    bcast = np.empty(5)  # a broadcast [x, y, theta, v, omega]; push() keeps a copy
     for k in range(k_total):
         t = k * dt
         steps = []
@@ -61,8 +62,10 @@ def run(
                 qp_log.append((p.P.copy(), p.q.copy(), p.G, p.h.copy(), p.lb, p.ub))
             if k == sc.solver.trace_tick and i == 0:
                 log.trace = network_trace(ctrls[i])
-            if i + 1 < n:
-                buffers[i + 1].push(k, np.r_[world.states[i], st.v_mps, st.omega_radps])
+            if i + 1 < n:  # (np.r_ here cost a fifth of the loop at 3,000 UAVs)
+                bcast[:3] = world.states[i]
+                bcast[3], bcast[4] = st.v_mps, st.omega_radps
+                buffers[i + 1].push(k, bcast)
             cmds[i] = (st.v_mps, st.omega_radps)
             steps.append(st)
             log.step(k, i, st)

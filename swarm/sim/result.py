@@ -114,10 +114,13 @@ class SimResult:
         Returns
         -------
         dict
-            ``scenario``, ``solver``, ``ticks``, ``wall_time_s``, ``min_separation_m`` and
+            ``scenario``, ``solver``, ``ticks``, ``wall_time_s``, ``min_separation_m``,
             ``uavs`` (one dict of metrics per UAV: RMS errors [m], input violation,
-            iteration and solve-time percentiles); for a run with fault rules also
-            ``faults`` (what was injected and what the receivers did). A new dict each call.
+            iteration and solve-time percentiles), ``string_stability_ratios`` (N - 1,) and
+            ``string_stability_max_ratio`` (each follower's RMS error over its
+            predecessor's, :func:`swarm.model.metrics.string_stability_ratios`); for a run
+            with fault rules also ``faults`` (what was injected and what the receivers
+            did). A new dict each call.
 
         Examples
         --------

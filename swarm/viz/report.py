@@ -11,7 +11,9 @@ Figures (PNG, matplotlib Agg), from the recorded messages only:
   d_hat per UAV (Fig 10: meaningful for a disturbed scenario such as paper-disturbed);
 - `fig11_tracking_errors_disturbance.png`: tracking distance (log scale) and the estimation
   error d - d_hat per UAV (Fig 11, same remark);
-- `solver.png`: iterations, residual and solve time per tick.
+- `solver.png`: iterations, residual and solve time per tick;
+- `string_stability.png` (STRING_FIGURE): each UAV's RMS error along the chain and the ratio
+  to its predecessor's (`swarm.model.metrics.string_stability_ratios`; <= 1: no growth).
 `metrics.md`: the metrics recomputed from the recording (`swarm.model.metrics`), next to the
 run's own RunSummary when the recording holds one.
 """
@@ -26,9 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from swarm.recording.arrays import Recording, load_recording, recompute_summary
+from swarm.recording.reader import RecordingError, cli_reading
 from swarm.wire import messages as msg
 
-__all__ = ["FIGURES", "main", "metrics_markdown", "write_report"]
+__all__ = ["FIGURES", "STRING_FIGURE", "main", "metrics_markdown", "write_report"]
 
 FIGURES = (
     "fig06_trajectories.png",
@@ -39,6 +42,8 @@ FIGURES = (
     "fig11_tracking_errors_disturbance.png",
     "solver.png",
 )
+STRING_FIGURE = "string_stability.png"
+"""The string-stability figure, written after FIGURES."""
 
 
 def _plt():
@@ -191,6 +196,22 @@ def _fig_solver(rec: Recording, path: Path) -> Path:
     return _save(fig, path)
 
 
+def _fig_string_stability(rec: Recording, path: Path) -> Path:
+    s = recompute_summary(rec)
+    plt = _plt()
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    pos = np.arange(1, len(s.uavs) + 1)
+    axes[0].plot(pos, [u.rms_error_m for u in s.uavs], "o-")
+    axes[0].set_ylabel("RMS error [m]")
+    axes[0].set_title(f"String stability: max ratio {_fmt(s.string_stability_max_ratio)}")
+    axes[1].plot(pos[1:], s.string_stability_ratios, "o-", label="rms_i / rms_(i-1)")
+    axes[1].axhline(1.0, color="k", ls="--", lw=0.8, label="1: no growth")
+    axes[1].set_ylabel("ratio")
+    axes[1].set_xlabel("position in the chain (1 = leader)")
+    axes[1].legend(fontsize=8)
+    return _save(fig, path)
+
+
 def _fmt(x: float) -> str:
     if isinstance(x, int):
         return str(x)
@@ -216,19 +237,23 @@ def metrics_markdown(rec: Recording) -> str:
         f"scenario `{s.scenario}`, solver `{s.solver}`, {s.ticks} ticks, "
         f"min separation {_fmt(s.min_separation_m)} m, recording `{rec.path.name}`",
         "",
+        f"String stability (RMS error ratio to the predecessor, <= 1: no growth along the "
+        f"chain): max {_fmt(s.string_stability_max_ratio)}.",
+        "",
         "Recomputed from the recording (swarm.model.metrics):",
         "",
         "| UAV | RMS error [m] | RMS 2nd half [m] | final [m] | max u violation "
-        "| iters p50 / p99 / max | solve p50 / p99 [us] |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| iters p50 / p99 / max | solve p50 / p99 [us] | RMS / predecessor |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for u in s.uavs:
+    ratios = ["-", *(_fmt(r) for r in s.string_stability_ratios)]
+    for u, ratio in zip(s.uavs, ratios, strict=True):
         lines.append(
             f"| {u.id} | {_fmt(u.rms_error_m)} | {_fmt(u.rms_error_second_half_m)} "
             f"| {_fmt(u.final_error_m)} | {_fmt(u.max_u_violation)} "
             f"| {_fmt(u.solver_iterations_p50)} / {_fmt(u.solver_iterations_p99)} / "
             f"{u.solver_iterations_max} | {_fmt(u.solve_time_p50_s * 1e6)} / "
-            f"{_fmt(u.solve_time_p99_s * 1e6)} |"
+            f"{_fmt(u.solve_time_p99_s * 1e6)} | {ratio} |"
         )
     if rec.summary is not None:
         rs = rec.summary
@@ -263,7 +288,8 @@ def metrics_markdown(rec: Recording) -> str:
 
 
 def write_report(path: Path, out_dir: Path) -> list[Path]:
-    """Every figure of FIGURES and metrics.md for the recording at `path`, in `out_dir`."""
+    """Every figure of FIGURES, STRING_FIGURE and metrics.md for the recording at `path`, in
+    `out_dir`."""
     rec = load_recording(path)
     if not rec.uav_ids:
         raise ValueError("the recording holds no UAV messages")
@@ -273,6 +299,7 @@ def write_report(path: Path, out_dir: Path) -> list[Path]:
         _fig_errors_disturbance, _fig_solver,
     )  # fmt: skip
     paths = [make(rec, out_dir / name) for make, name in zip(makers, FIGURES, strict=True)]
+    paths.append(_fig_string_stability(rec, out_dir / STRING_FIGURE))
     md = out_dir / "metrics.md"
     md.write_text(metrics_markdown(rec))
     return [*paths, md]
@@ -284,7 +311,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"swarm report: error: no such file: {path}", file=sys.stderr)
         return 2
     try:
-        paths = write_report(path, Path(args.out))
+        with cli_reading("swarm report"):  # a file cut short: one warning line, then the report
+            paths = write_report(path, Path(args.out))
+    except RecordingError as exc:  # corrupt or hostile: its message names the file and byte
+        print(f"swarm report: error: {exc}", file=sys.stderr)
+        return 2
     except ValueError as exc:
         print(f"swarm report: error: {path}: {exc}", file=sys.stderr)
         return 2
