@@ -9,6 +9,12 @@ in that order.
 Threads: the measurement is handled on its subscriber's thread, topology and summary on the
 main thread (``Agent.work``); the predecessor's states wait in Zenoh until the measurement's
 handler polls them (``Bus.subscribe_polled``). Why: docs/design.md#agent-threads.
+
+Tick-stamped messages (measurements, the predecessor's states, topologies, the run summary) far
+from the agent's clock (:func:`swarm.wire.checks.tick_plausible`) are dropped and counted: a
+forged tick of 2**63 froze re-linking (every later chain looked old). The run summary must also
+carry a tick the scenario can reach. Without authentication (TLS and access control) a forged
+message within the window is still taken.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from swarm.qp.primal_dual import solve_with_trajectory
 from swarm.runtime.cpu_latency import cpu_latency_request
 from swarm.wire import keys
 from swarm.wire import messages as msg
+from swarm.wire.checks import TICK_WINDOW, tick_plausible
 from swarm.wire.proto import swarm_pb2 as pb
 from swarm.wire.transport import Bus, TransportError, drain
 
@@ -53,6 +60,10 @@ SILENT_S = 1.0
 # plain network runs to tolerance), 44 of a 50-UAV recording's 52 MB.
 TRACE_UAV = 1
 JOIN_NOTE_S = 10.0  # while no plant answers the join, say so this often
+# Refusals worth asking again (the plant's reasons start so: swarm.plant.membership): our old id
+# (the plant has not seen us leave yet), a full chain (a slot may free), the join rate limit.
+JOIN_RETRY = ("UAV id", "chain full", "rate limited")
+JOIN_RETRY_S = (0.2, 1.0)  # the wait before asking again after a refusal: uniform in this
 
 
 class JoinFailed(RuntimeError):
@@ -70,6 +81,8 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
     t0 = time.monotonic()
     t_end, next_note = t0 + timeout_s, t0 + JOIN_NOTE_S
     drops = msg.DropCounter()
+    refused: set[str] = set()
+    rng = np.random.default_rng()
     while (now := time.monotonic()) < t_end:
         if now >= next_note:  # silence would look like a hang
             next_note += JOIN_NOTE_S
@@ -79,20 +92,40 @@ def join(bus: Bus, run_id: str, role: str, requested_id: int, name: str, timeout
                 "cannot reach need --mode client)",
                 key, now - t0, timeout_s, run_id,
             )  # fmt: skip
+        backoff = False
         for raw in bus.query(key, payload, timeout_s=1.0):
             reply = msg.try_decode(msg.JoinReply, raw, drops, run_id=run_id, log=log)
             if reply is None:
                 continue
-            if not reply.accepted and "already flying" in reply.reason:
-                continue  # our old id: the plant has not seen us leave yet; ask again
+            if not reply.accepted and _retry(reply.reason):
+                kind = reply.reason.split(":")[0]
+                if kind not in refused:  # once per kind: a refusal repeats while it lasts
+                    refused.add(kind)
+                    log.warning(
+                        "the plant refused the join for now (%s); asking again", reply.reason
+                    )
+                backoff = True
+                continue
             if not reply.accepted:
                 raise JoinFailed(f"the plant refused the join: {reply.reason}")
             return reply
-        time.sleep(0.2)
+        # After a refusal, spread out: agents refused together must not all ask again together.
+        time.sleep(float(rng.uniform(*JOIN_RETRY_S)) if backoff else 0.2)
     raise JoinFailed(f"no plant answered on {key} within {timeout_s:g} s")
 
 
+def _retry(reason: str) -> bool:
+    """A join refusal worth asking again (:data:`JOIN_RETRY`)."""
+    return reason.startswith(JOIN_RETRY[1:]) or (
+        reason.startswith(JOIN_RETRY[0]) and "already flying" in reason
+    )
+
+
 class Agent:
+    # Set by _adopt; the defaults (no window) serve an Agent built without one (tests).
+    joined_tick = 0
+    adopted_at = 0.0
+
     def __init__(
         self,
         bus: Bus,
@@ -127,6 +160,7 @@ class Agent:
         """Fly the UAV ``reply`` assigned: at the start, and again after a rejoin."""
         self.uav_id = reply.uav_id
         self.joined_tick = reply.header.tick
+        self.adopted_at = time.monotonic()
         from_tick = reply.header.tick if rejoined else 0
         if rejoined:  # chain information from before the join is older (and a restarted
             # plant's ticks start again at 0)
@@ -169,6 +203,21 @@ class Agent:
     def pred_id(self) -> int:
         return self.pilot.pred_id
 
+    def plausible(self, tick: int, behind: int | None = None) -> bool:
+        """``tick`` within the window of our clock: the newest tick we flew (or were given at
+        the join), plus what a plant can run while we heard nothing (a hang, a partition)."""
+        clock = max(self.pilot.last_tick, self.joined_tick)
+        heard = self.measured_at if self.measured_at is not None else self.adopted_at
+        return tick_plausible(tick, clock, time.monotonic() - heard, behind=behind)
+
+    def _implausible(self, kind: str, tick: int) -> None:
+        """Count a message of ``kind`` dropped for its tick; log the first of each kind."""
+        if self.drops.record(f"{kind}.tick_out_of_window"):
+            log.warning(
+                "dropping a %s of tick %d, far from ours (%d; further ones only counted)",
+                kind, tick, max(self.pilot.last_tick, self.joined_tick),
+            )  # fmt: skip
+
     # ------------------------------------------------------------------ wiring
     def _drop_pred_sub(self) -> None:
         if self.pred_sub is not None:
@@ -194,6 +243,9 @@ class Agent:
     def _on_state(self, key: str, payload: bytes) -> None:
         s = msg.try_decode(msg.AgentState, payload, self.drops, run_id=self.run_id, log=log)
         if s is None:
+            return
+        if not self.plausible(s.header.tick, behind=TICK_WINDOW):
+            self._implausible("AgentState", s.header.tick)
             return
         with self.pilot_lock:
             self.pilot.on_agent_state(s)
@@ -325,7 +377,9 @@ class Agent:
         tag, _key, payload = item
         if tag == "measurement":
             m = msg.try_decode(msg.Measurement, payload, self.drops, run_id=self.run_id, log=log)
-            if m is not None and m.header.uav_id == self.uav_id:
+            if m is not None and not self.plausible(m.header.tick):
+                self._implausible("Measurement", m.header.tick)
+            elif m is not None and m.header.uav_id == self.uav_id:
                 self.measured_at = time.monotonic()
                 # The plant's chain wins, unless a newer topology said otherwise: an agent
                 # behind the plant must not re-link back to a departed predecessor.
@@ -339,10 +393,20 @@ class Agent:
             t = msg.try_decode(msg.Topology, payload, self.drops, run_id=self.run_id, log=log)
             if t is not None:
                 self._on_topology(t)
-        elif tag == "summary" and msg.try_decode(
-            msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log
-        ):
-            self.done.set()
+        elif tag == "summary":
+            s = msg.try_decode(msg.RunSummary, payload, self.drops, run_id=self.run_id, log=log)
+            if s is not None and self._summary_plausible(s):
+                self.done.set()
+
+    def _summary_plausible(self, s) -> bool:
+        """A run summary ends the agent: it must be of our run (decode checked that), of a tick
+        near ours and one the scenario reaches (the plant's last tick; earlier if it was
+        stopped). Without authentication a forged summary within these bounds is taken."""
+        tick, ticks = s.header.tick, self.sc.ticks
+        if self.plausible(tick, behind=TICK_WINDOW) and tick < ticks and s.ticks <= ticks:
+            return True
+        self._implausible("RunSummary", tick)
+        return False
 
     def _on_topology(self, t, current: bool = False) -> None:
         """A chain from the plant: pushed (``current`` False: it may arrive late) or its
@@ -354,6 +418,9 @@ class Agent:
         if current and not ours:
             # Removed whatever its tick: also by a *restarted* plant, whose ticks start at 0.
             self.removed_at_tick = t.header.tick
+            return
+        if not self.plausible(t.header.tick):  # (older ones are ignored below)
+            self._implausible("Topology", t.header.tick)
             return
         # The plant publishes tick k's topology before tick k's measurements, from the same
         # chain; measurements are handled on their own thread, so a topology can be handled
@@ -377,8 +444,13 @@ class Agent:
         measurement (while the plant lives) we ask the plant for its chain. Before, an agent
         removed that way idled until the end of the run (measured: ``swarm up --chaos
         stop:2@40-100 --realtime --speed 10``). The answer is the plant's chain now
-        (:meth:`_on_topology`), also that of a restarted plant."""
+        (:meth:`_on_topology`), also that of a restarted plant.
+
+        A removal is confirmed: if any answer of the plant's queryable lists our UAV as ours,
+        the removal was forged (a pushed topology, or another queryable's answer) and the
+        agent flies on (counted as ``Topology.unconfirmed_removal``)."""
         now = time.monotonic()
+        answers: list[bytes] | None = None
         if (
             self.removed_at_tick is None
             and self.measured_at is not None
@@ -395,7 +467,29 @@ class Agent:
                     with self.work:
                         self._on_topology(t, current=True)
         if self.removed_at_tick is not None and self.rejoin is not None and not self.done.is_set():
+            if answers is None:  # a pushed topology said so: ask the plant
+                answers = self.bus.query(keys.topology_key(self.run_id), b"", timeout_s=1.0)
+            if self._listed_as_ours(answers):
+                if self.drops.record("Topology.unconfirmed_removal"):
+                    log.warning(
+                        "a topology without UAV %d (tick %d) that the plant's chain does not "
+                        "confirm: flying on (further ones only counted)",
+                        self.uav_id, self.removed_at_tick,
+                    )  # fmt: skip
+                self.removed_at_tick = None
+                return
             self._rejoin()
+
+    def _listed_as_ours(self, answers: list[bytes]) -> bool:
+        """Whether any of the chains ``answers`` (the topology queryable's) lists our UAV as
+        flown by us."""
+        for raw in answers:
+            t = msg.try_decode(msg.Topology, raw, self.drops, run_id=self.run_id, log=log)
+            if t is not None and any(
+                ln.uav_id == self.uav_id and ln.agent_name in ("", self.name) for ln in t.links
+            ):
+                return True
+        return False
 
     def _rejoin(self) -> None:
         old, tick = self.uav_id, self.removed_at_tick

@@ -5,6 +5,17 @@ live agents answered or the deadline passed, then fly the UAV's policy or plan o
 pose (``swarm.control.command_hold``) and count a miss; real time: until the tick's wall-clock end),
 integrate (``swarm.model.world``), publish the truth.
 Agents join through a queryable and are watched through liveliness tokens.
+
+Defence in depth (every mode, with or without TLS; docs: /tmp/notes/B1-plant-defence.md): a
+command counts only if its key's UAV id, its header's and a UAV of the chain agree and its tick
+is within :data:`swarm.wire.checks.TICK_WINDOW` of the plant's clock, and its plan is no longer
+than the horizon; anything else is dropped and counted per reason (``commands_dropped`` in the
+summary). Joins are range-checked, capped (``--max-uavs``; before the start, the UAVs the run
+starts with) and rate-limited (``--join-rate``, ``--join-burst``); a join without a liveliness
+token is forgotten after ``--join-token-timeout``. No handler exception escapes a Zenoh
+callback or the main loop: each is counted (``handler_errors``) and logged once per handler.
+The summary is kept as running statistics (:mod:`swarm.model.running`): the plant's memory is
+flat in run length; the trajectory (``--trajectory``) is the one thing kept per tick, on request.
 """
 
 from __future__ import annotations
@@ -19,38 +30,68 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
-from swarm.plant.membership import Chain, JoinRefused
+from swarm.plant.membership import CHAIN_FULL, RATE_LIMITED, Chain, JoinRefused, TokenBucket
 
 from swarm import config as cfg
 from swarm.control.command_hold import CommandHold, in_envelope, safe_mode_settings
 from swarm.faults.injector import injector_from_args
-from swarm.model.metrics import RunSummary, min_separation, uav_metrics
+from swarm.model.metrics import RunSummary
+from swarm.model.running import QuantileSketch, RunningUavMetrics
 from swarm.model.world import World, spawn_pose
 from swarm.runtime.cpu_latency import cpu_latency_request
 from swarm.wire import keys
 from swarm.wire import messages as msg
+from swarm.wire.checks import tick_plausible
 from swarm.wire.proto import swarm_pb2 as pb
 from swarm.wire.transport import Bus, TransportError, drain
 
 log = logging.getLogger("swarm.plant")
 
-JOIN_TOKEN_TIMEOUT_S = 120.0  # a joined agent declares its liveliness token within this
+# Default: a joined agent declares its liveliness token within this (it does so right after its
+# join reply; 120 s held the start that long for joins that never flew, forged or dead).
+JOIN_TOKEN_TIMEOUT_S = 30.0
 DEPARTURE_GRACE_S = 3.0  # default: a token must stay gone this long (router restarts drop tokens)
+MAX_UAVS = 1000  # default --max-uavs: UAVs the chain holds at once
+MAX_UAV_ID = 100_000  # default --max-uav-id (swarm agent --id takes 0..100000)
+JOIN_RATE_PER_S, JOIN_BURST = 50.0, 100  # default join rate limit (token bucket)
+# A UAV that missed this many lockstep deadlines in a row, and sent no command (of any tick) for
+# as many deadlines, is not waited for until a command of it arrives again: a joined UAV that
+# never commands (a dead agent behind a live token, a forged token) cost every tick the whole
+# deadline. One that is late but answers is waited for, so it catches up as before.
+LOCKSTEP_GIVE_UP_TICKS = 3
+# The telemetry of tick k is summed into the summary once the plant is this many ticks past it
+# (a late command's still counts; what arrives later is counted as telemetry_late): keeps
+# N * TELEMETRY_LAG_TICKS samples pending, not a run's worth.
+TELEMETRY_LAG_TICKS = 32
+LISTED_MAX = 10_000  # joins and departures listed in the summary (all are counted)
+_SEPARATION_BRUTE_MAX = 256  # UAVs up to which min separation is all pairs (else a k-d tree)
 
 
-@dataclass
-class UavLog:
-    """Per-tick telemetry of one UAV, for the run summary."""
+def _min_separation_now(xy: np.ndarray) -> float:
+    """Smallest distance between any two of the positions (N, 2) [m] (inf below 2): all pairs
+    (squared distances, one square root: 6x faster than numpy's hypot over the triangle at N =
+    50), a k-d tree for many UAVs (scipy.spatial, imported then only: it costs the process
+    26 MB)."""
+    n = len(xy)
+    if n < 2:
+        return float("inf")
+    if n <= 8:  # a few pairs: Python beats the array calls' overhead
+        pts = xy.tolist()
+        return min(
+            math.hypot(a[0] - b[0], a[1] - b[1]) for i, a in enumerate(pts) for b in pts[i + 1 :]
+        )
+    if n > _SEPARATION_BRUTE_MAX:
+        from scipy.spatial import cKDTree
 
-    ticks: list[int] = field(default_factory=list)
-    err_xy: list[tuple[float, float]] = field(default_factory=list)
-    u: list[tuple[float, float]] = field(default_factory=list)
-    iterations: list[int] = field(default_factory=list)
-    solve_time_s: list[float] = field(default_factory=list)
-    mpc_ran: list[bool] = field(default_factory=list)  # False: the approach law flew the tick
+        d, _ = cKDTree(xy).query(xy, k=2)
+        return float(d[:, 1].min())
+    dx = xy[:, 0:1] - xy[:, 0]
+    dy = xy[:, 1:2] - xy[:, 1]
+    d2 = dx * dx + dy * dy
+    np.fill_diagonal(d2, np.inf)
+    return math.sqrt(float(d2.min()))
 
 
 class Plant:
@@ -69,7 +110,18 @@ class Plant:
         deadline_s: float = 2.0,
         departure_grace_s: float = DEPARTURE_GRACE_S,
         command_timeout_s: float = 2.0,
+        max_uavs: int = MAX_UAVS,
+        max_uav_id: int = MAX_UAV_ID,
+        join_rate_per_s: float = JOIN_RATE_PER_S,
+        join_burst: int = JOIN_BURST,
+        join_token_timeout_s: float = JOIN_TOKEN_TIMEOUT_S,
+        keep_trajectory: bool = False,
     ) -> None:
+        """``max_uavs``: UAVs the chain holds at once (before the start: the ``min_agents`` the
+        run starts with, or the fleet's count if larger); ``max_uav_id``: the largest UAV id;
+        ``join_rate_per_s``, ``join_burst``: the joins' token bucket; ``join_token_timeout_s``:
+        a join whose liveliness token is not seen by then is forgotten; ``keep_trajectory``:
+        keep every tick's poses for :meth:`trajectory` (grows with the run)."""
         self.departure_grace_s = departure_grace_s
         self.sc, self.bus, self.run_id = sc, bus, run_id
         self.realtime, self.speed = realtime, speed
@@ -77,7 +129,18 @@ class Plant:
         self.join_timeout_s, self.deadline_s = join_timeout_s, deadline_s
         self.dt = sc.scenario.dt_s
         self.world = World(sc, np.random.default_rng(sc.scenario.seed))
-        self.chain = Chain()
+        if max_uavs < self.min_agents:
+            raise ValueError(
+                f"max_uavs {max_uavs} is below the {self.min_agents} agents the run starts with"
+            )
+        self.max_uavs = int(max_uavs)
+        self.start_capacity = min(self.max_uavs, max(self.min_agents, sc.fleet.count))
+        self.chain = Chain(max_uav_id)
+        self.join_bucket = TokenBucket(join_rate_per_s, join_burst)
+        self.join_token_timeout_s = join_token_timeout_s
+        self.started = False
+        # A command's plan and policy cover the ticks after it up to the horizon (Nc - 1).
+        self.max_plan_ticks = sc.mpc.horizon_control
         self.lock = threading.Lock()
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()  # cheaper than Queue per message
         self.drops = msg.DropCounter()
@@ -86,16 +149,29 @@ class Plant:
         self.alive: set[int] = set()
         self.gone_since: dict[int, float] = {}
         self.pending_add: list[tuple[int, np.ndarray]] = []
-        self.logs: dict[int, UavLog] = {}
-        # (uav, tick) -> what the summary needs of the Telemetry its command carried (a
-        # duplicate once; the values, not the message, which would keep the whole command)
-        self._telemetry: dict[tuple[int, int], tuple] = {}  # (xe, ye, u1, u2, its, ns, status)
+        self.running: dict[int, RunningUavMetrics] = {}  # the summary's metrics, per UAV
+        # tick -> uav -> what the summary needs of the Telemetry its command carried (a
+        # duplicate once; the values, not the message, which would keep the whole command),
+        # until it is summed into ``running`` (TELEMETRY_LAG_TICKS)
+        self._telemetry: dict[int, dict[int, tuple]] = {}  # (xe, ye, u1, u2, its, ns, status)
+        self._fold_from = 0  # ticks below this are summed: their telemetry comes too late
+        self.telemetry_late = 0
         self.misses_by_uav: collections.Counter[int] = collections.Counter()
         self.commands_rejected = 0
+        self.heard_at: dict[int, float] = {}  # uav -> when a command of it last arrived
+        self._key_uav: dict[str, int] = {}  # command key -> its UAV id (parsed once)
+        self.commands_dropped: collections.Counter[str] = collections.Counter()  # by reason
+        self.joins_refused: collections.Counter[str] = collections.Counter()
+        self.handler_errors: collections.Counter[str] = collections.Counter()
+        self._errors_lock = threading.Lock()
         self.departures: list[int] = []
         self.joins: list[int] = []
-        self.positions: list[dict[int, tuple[float, float]]] = []
-        self.truth: list[dict[int, np.ndarray]] = []  # pose of each UAV at each tick
+        self.joins_total = self.departures_total = 0
+        self.ticks_run = 0
+        self.min_separation_m = float("inf")
+        self.tick_time = QuantileSketch()
+        self.keep_trajectory = keep_trajectory
+        self.truth: list[tuple[tuple[int, ...], np.ndarray]] = []  # keep_trajectory: (ids, poses)
         self.stop = threading.Event()
         self.progress = False
         self.held: set[int] = set()  # UAVs whose last sample ran on a held command
@@ -113,6 +189,34 @@ class Plant:
     def command_misses(self) -> int:
         """Commands missed (held), all UAVs."""
         return self.misses_by_uav.total()
+
+    # ------------------------------------------------------------------ handler guards
+    def handler_error(self, name: str, exc: BaseException) -> None:
+        """Count an exception of handler ``name``; log the first of each handler (one line)."""
+        with self._errors_lock:
+            self.handler_errors[name] += 1
+            first = self.handler_errors[name] == 1
+        if first:
+            log.error("%s failed (further failures only counted): %s: %s", name,
+                      type(exc).__name__, exc)  # fmt: skip
+
+    def guarded(self, name: str, fn, fallback=None):
+        """``fn`` for a Zenoh callback: an exception is counted and logged, never raised into
+        Zenoh's thread (``fallback(*args)`` answers instead, if given)."""
+
+        def call(*args):
+            try:
+                return fn(*args)
+            except Exception as exc:
+                self.handler_error(name, exc)
+                if fallback is None:
+                    return None
+                try:
+                    return fallback(*args)
+                except Exception:
+                    return None
+
+        return call
 
     # ------------------------------------------------------------------ membership
     def on_join(self, payload: bytes) -> bytes:
@@ -132,16 +236,25 @@ class Plant:
                 # second UAV that would never fly.
                 uid, pose = again
                 return self._reply(True, "", uid, role, self.chain.predecessor(uid), pose)
+            if not self.join_bucket.take():
+                return self._refuse("rate_limited", f"{RATE_LIMITED}: ask again later")
+            # Before the start (no UAV flies yet): the UAVs the run starts with.
+            started = self.started or bool(self.world.uav_ids)
+            capacity = self.max_uavs if started else self.start_capacity
             try:
-                a = self.chain.join(role, req.requested_id)
+                a = self.chain.join(role, req.requested_id, capacity)
             except JoinRefused as exc:
-                return self._reply(False, str(exc))
+                reason = str(exc)
+                kind = "chain_full" if reason.startswith(CHAIN_FULL) else "refused"
+                return self._refuse(kind, reason)
             pose = self._spawn_pose(a.uav_id)
             self.assigned[who] = (a.uav_id, pose)
             self.joined_at[a.uav_id] = time.monotonic()
             self.agent_names[a.uav_id] = req.agent_name
             self.pending_add.append((a.uav_id, pose))
-            self.joins.append(a.uav_id)
+            self.joins_total += 1
+            if len(self.joins) < LISTED_MAX:
+                self.joins.append(a.uav_id)
             log.info(
                 "UAV %d joined as %s behind %d (%s)",
                 a.uav_id,
@@ -166,6 +279,18 @@ class Plant:
         p = poses[tail[-1]]
         back = self.sc.fleet.spawn_spacing_m
         return np.array([p[0] - back * math.cos(p[2]), p[1] - back * math.sin(p[2]), p[2]])
+
+    def _refuse(self, kind: str, reason: str) -> bytes:
+        """An error JoinReply (accepted false, ``reason``), counted by ``kind``; the caller
+        holds the lock."""
+        self.joins_refused[kind] += 1
+        if self.joins_refused[kind] == 1:
+            log.warning("refusing a join (further ones of this kind only counted): %s", reason)
+        return self._reply(False, reason)
+
+    def _join_failed(self, payload: bytes) -> bytes:
+        """The answer to a join whose handling raised (counted as a handler error)."""
+        return self._reply(False, "the plant could not handle the join request")
 
     def _reply(self, ok, reason, uav_id=0, role="follower", pred=0, pose=(0.0, 0.0, 0.0)) -> bytes:
         reply = msg.new(
@@ -201,13 +326,14 @@ class Plant:
                     self.gone_since.setdefault(parsed.uav_id, time.monotonic())
 
     def _forget_silent_joins(self) -> None:
-        """An agent that joined but never declared its token (it died in between) leaves."""
+        """An agent that joined but never declared its token (it died in between, or the join
+        was not an agent's) leaves after ``join_token_timeout_s``."""
         now = time.monotonic()
         with self.lock:
             for uid, t in list(self.joined_at.items()):
-                if uid in self.alive:
+                if uid in self.alive or uid not in self.chain:
                     del self.joined_at[uid]
-                elif now - t > JOIN_TOKEN_TIMEOUT_S and uid in self.chain:
+                elif now - t > self.join_token_timeout_s:
                     del self.joined_at[uid]
                     self.gone_since.setdefault(uid, 0.0)
                     log.warning("UAV %d joined but never showed its token: removed", uid)
@@ -226,7 +352,14 @@ class Plant:
                         self.world.remove(uid)
                     self.hold.forget(uid)
                     departed.append(uid)
-                    self.departures.append(uid)
+                    self.departures_total += 1
+                    if len(self.departures) < LISTED_MAX:
+                        self.departures.append(uid)
+                    # Its join is forgotten (an agent asking again gets a new UAV) and so is
+                    # its name: nothing of a departed UAV is kept but its summary.
+                    self.agent_names.pop(uid, None)
+                    self.heard_at.pop(uid, None)
+                    self.assigned = {w: a for w, a in self.assigned.items() if a[0] != uid}
                     log.warning(
                         "UAV %d departed at tick %d; successor %s re-links", uid, self.tick, succ
                     )
@@ -289,6 +422,7 @@ class Plant:
             self._apply_membership(adds=False)  # an agent may die before the start
         with self.lock:  # initial poses follow the chain order, whoever joined first
             self.pending_add = [(u, spawn_pose(self.sc, i)) for i, u in enumerate(self.chain.order)]
+            self.started = True  # joins from now on: up to max_uavs
         self._apply_membership()
         info = msg.new(
             msg.ScenarioInfo, self.run_id, 0, 0, name=self.sc.scenario.name,
@@ -306,7 +440,6 @@ class Plant:
         scratch.add(1, np.zeros(3))
         scratch.step(0, np.zeros((1, 2)))
         self.wait_for_agents()
-        self.tick_times: list[float] = []
         t_start = time.monotonic()
         for k in range(self.sc.ticks):
             if self.stop.is_set():
@@ -318,9 +451,13 @@ class Plant:
             ids = list(self.world.uav_ids)
             with self.lock:
                 preds = {u: self.chain.predecessor(u) for u in ids}
-            self.truth.append({u: self.world.pose(u) for u in ids})
-            for u in ids:
-                p = self.world.pose(u)
+            poses = self.world.states.copy()  # (N, 3) in ids' order: the truth of tick k
+            self.ticks_run = k + 1
+            self.min_separation_m = min(self.min_separation_m, _min_separation_now(poses[:, :2]))
+            if self.keep_trajectory:
+                self.truth.append((tuple(ids), poses))
+            for i, u in enumerate(ids):
+                p = poses[i]
                 m = msg.new(
                     msg.Measurement,
                     self.run_id,
@@ -340,7 +477,7 @@ class Plant:
                 # receiver validates, and these fields come from the integrator.
                 self.bus.put(keys.measurement_key(self.run_id, u), msg.encode(m, check=False))
             got = self._collect_commands(k, set(ids), t_start)
-            self.tick_times.append(time.perf_counter() - t_tick)
+            self.tick_time.add(time.perf_counter() - t_tick)
             cmds = np.zeros((len(ids), 2))
             missed = []
             for i, u in enumerate(ids):
@@ -355,7 +492,8 @@ class Plant:
             self.world.step(k, cmds)
             if k == 0:
                 t_start = time.monotonic()  # the real-time clock starts after tick 0
-            self._publish_truth(k, ids, missed)
+            self._publish_truth(k, ids, missed, poses)
+            self._fold_telemetry(k + 1 - TELEMETRY_LAG_TICKS)
             if self.progress and (k % 10 == 9 or k + 1 == self.sc.ticks):
                 print(f"PROGRESS {k + 1} {self.sc.ticks}", flush=True)
         # Late commands of the last tick (for their telemetry).
@@ -377,38 +515,100 @@ class Plant:
         else:
             t_end = t_start + k * self.dt / self.speed
         while True:
-            with self.lock:
-                # Only live UAVs are waited for; a departing one is held, not waited on.
-                waiting = {u for u in ids if u not in self.gone_since} - set(got)
+            waiting = self.waited_for(ids) - set(got)
             if lockstep and not waiting:
                 return got
             left = t_end - time.monotonic()
             if left <= 0:
                 return got
             for item in drain(self.inbox, min(left, 0.05)):
-                self._handle(item, k, got)
+                self._handle_guarded(item, k, got)
+
+    def waited_for(self, ids: set[int]) -> set[int]:
+        """The UAVs of ``ids`` a lockstep tick waits for: the live ones (a departing one is
+        held, not waited on) that answer (not: LOCKSTEP_GIVE_UP_TICKS misses in a row and no
+        command of any tick for as many deadlines)."""
+        streak, heard = self.hold.streak, self.heard_at
+        silent_s = LOCKSTEP_GIVE_UP_TICKS * self.deadline_s
+        now = time.monotonic()
+        with self.lock:
+            return {
+                u
+                for u in ids
+                if u not in self.gone_since
+                and (
+                    streak.get(u, 0) < LOCKSTEP_GIVE_UP_TICKS
+                    or now - heard.get(u, -math.inf) < silent_s
+                )
+            }
 
     def _drain_inbox(self, timeout_s: float) -> None:
         t_end = time.monotonic() + timeout_s
         while time.monotonic() < t_end:
             items = drain(self.inbox, 0.05)
             for item in items:
-                self._handle(item, self.tick, {})
+                self._handle_guarded(item, self.tick, {})
             if not items:
                 break
 
+    def _handle_guarded(self, item, k: int, got: dict) -> None:
+        """:meth:`_handle`; an exception (a message no check foresaw) is counted, not raised
+        into the run."""
+        try:
+            self._handle(item, k, got)
+        except Exception as exc:
+            self.handler_error("command", exc)
+
+    def _drop_command(self, reason: str, detail: str) -> None:
+        """Count a command dropped for ``reason``; log the first of each reason."""
+        self.commands_dropped[reason] += 1
+        if self.commands_dropped[reason] == 1:
+            log.warning("dropping a command (%s; further ones only counted): %s", reason, detail)
+
+    def _command_problem(self, key: str, c, k: int) -> tuple[str, str] | None:
+        """Why the decoded command ``c`` received on ``key`` at tick ``k`` must not count, as
+        (reason, detail), or None."""
+        u, tk = c.header.uav_id, c.header.tick
+        key_uav = self._key_uav.get(key)
+        if key_uav is None:
+            try:
+                parsed = keys.parse_key(key)
+            except keys.InvalidKeyError as exc:
+                return "bad_key", str(exc)
+            if parsed.topic is not keys.Topic.COMMAND:
+                return "bad_key", f"a command on {key}"
+            key_uav = parsed.uav_id
+            if len(self._key_uav) < 4 * self.max_uavs:  # bounded: keys are anyone's to send
+                self._key_uav[key] = key_uav
+        if key_uav != u:
+            return "key_header_mismatch", f"key {key} carries a command of UAV {u}"
+        if u not in self.chain:  # a set lookup: atomic, no lock needed
+            return "not_in_chain", f"UAV {u} is not in the chain (departed, or never joined)"
+        if not tick_plausible(tk, k):
+            return "tick_out_of_window", f"UAV {u}: tick {tk} at the plant's tick {k}"
+        if tk > k:
+            return "tick_out_of_window", f"UAV {u}: tick {tk} ahead of the plant's tick {k}"
+        m = max(len(c.plan_v_mps), len(c.policy_u_c) // 2)
+        if m > self.max_plan_ticks:
+            return "plan_too_long", (
+                f"UAV {u}: a plan or policy of {m} ticks (the horizon: {self.max_plan_ticks})"
+            )
+        return None
+
     def _handle(self, item, k: int, got: dict) -> None:
-        tag, _key, payload = item
+        tag, key, payload = item
         if tag == "command":
             c = msg.try_decode(msg.Command, payload, self.drops, run_id=self.run_id, log=log)
             if c is None:
                 return
+            problem = self._command_problem(key, c, k)
+            if problem is not None:
+                self._drop_command(*problem)
+                return
             u, tk = c.header.uav_id, c.header.tick
+            self.heard_at[u] = time.monotonic()
             if c.HasField("telemetry") and u in self.world.uav_ids:  # a late command's too
-                t = c.telemetry
-                self._telemetry[(u, tk)] = (t.error.xe_m, t.error.ye_m, t.u[0], t.u[1],
-                                            t.solver_iterations, t.solve_time_ns,
-                                            t.solver_status)  # fmt: skip
+                self._keep_telemetry(u, tk, c.telemetry)
             if u not in self.world.uav_ids or tk != k:
                 return  # late (already held) or not flying: not an error
             # Commands outside the physical envelope are rejected, never integrated; NaN/inf
@@ -426,24 +626,51 @@ class Plant:
             plan = list(zip(c.plan_v_mps, c.plan_omega_radps, strict=True))  # equal (decode)
             got[u] = (c.v_mps, c.omega_radps, plan, msg.policy_of(c))  # decoded if needed
 
-    def _log_telemetry(self) -> None:
-        """The telemetry of the commands received (a lost command's is lost with it), in tick
-        order, into the per-UAV logs of the summary."""
-        kept, self._telemetry = self._telemetry, {}
-        for (uav, tick), (xe, ye, u1, u2, iterations, solve_ns, status) in sorted(kept.items()):
-            lg = self.logs.setdefault(uav, UavLog())
-            lg.ticks.append(tick)
-            lg.err_xy.append((xe, ye))
-            lg.u.append((u1, u2))
-            lg.iterations.append(iterations)
-            lg.solve_time_s.append(solve_ns * 1e-9)
-            lg.mpc_ran.append(status != pb.SOLVER_STATUS_NOT_RUN)
+    def _keep_telemetry(self, u: int, tk: int, t) -> None:
+        """Keep what the summary needs of UAV ``u``'s telemetry of tick ``tk`` until it is
+        summed (:meth:`_fold_telemetry`); one of a tick already summed is counted late."""
+        if tk < self._fold_from:
+            self.telemetry_late += 1
+            return
+        if t.solve_time_ns < 0:  # the wire's int64: a sketch takes times >= 0
+            self._drop_command("negative_solve_time", f"UAV {u}: solve_time_ns {t.solve_time_ns}")
+            return
+        self._telemetry.setdefault(tk, {})[u] = (
+            t.error.xe_m, t.error.ye_m, t.u[0], t.u[1], t.solver_iterations, t.solve_time_ns,
+            t.solver_status,
+        )  # fmt: skip
 
-    def _publish_truth(self, k: int, ids: list[int], missed: list[int]) -> None:
+    def _fold_telemetry(self, before: int | None = None) -> None:
+        """Sum the kept telemetry of the ticks below ``before`` (None: all) into the per-UAV
+        running metrics of the summary (a lost command's telemetry is lost with it)."""
+        sc = self.sc
+        end = max(self._telemetry, default=-1) + 1 if before is None else before
+        if end <= self._fold_from:
+            return
+        for tick in (
+            range(self._fold_from, end)
+            if end - self._fold_from < 4096
+            else sorted(t for t in self._telemetry if t < end)
+        ):
+            kept = self._telemetry.pop(tick, None)
+            if not kept:
+                continue
+            t_s = tick * self.dt
+            for uav, (xe, ye, u1, u2, iterations, solve_ns, status) in kept.items():
+                r = self.running.get(uav)
+                if r is None:
+                    r = self.running[uav] = RunningUavMetrics(
+                        sc.mpc.u_min, sc.mpc.u_max, sc.scenario.duration_s
+                    )
+                r.add(t_s, (xe, ye), (u1, u2), iterations, solve_ns * 1e-9,
+                      status != pb.SOLVER_STATUS_NOT_RUN)  # fmt: skip
+        self._fold_from = end
+
+    def _publish_truth(self, k: int, ids: list[int], missed: list[int], pose_k) -> None:
+        """The truth of tick ``k``: ``pose_k`` (N, 3) in ``ids``' order."""
         m = msg.new(msg.PlantState, self.run_id, k, self._stamp_ns(), sim_time_s=k * self.dt)
-        pose_k = self.truth[-1]
         for i, u in enumerate(ids):
-            p = pose_k[u]
+            p = pose_k[i]
             m.uavs.add(
                 uav_id=u,
                 x_m=p[0],
@@ -459,36 +686,16 @@ class Plant:
 
     # ------------------------------------------------------------------ summary
     def summary(self) -> RunSummary:
-        self._log_telemetry()
-        sc = self.sc
-        u_min, u_max = np.asarray(sc.mpc.u_min), np.asarray(sc.mpc.u_max)
-        uavs = []
-        for uid in sorted(self.logs):
-            lg = self.logs[uid]
-            order = np.argsort(lg.ticks, kind="stable")
-            t_s = np.asarray(lg.ticks)[order] * self.dt
-            uavs.append(
-                uav_metrics(
-                    uid,
-                    t_s,
-                    np.asarray(lg.err_xy)[order],
-                    np.asarray(lg.u)[order],
-                    u_min,
-                    u_max,
-                    np.asarray(lg.iterations)[order],
-                    np.asarray(lg.solve_time_s)[order],
-                    sc.scenario.duration_s,
-                    np.asarray(lg.mpc_ran, dtype=bool)[order],
-                )
-            )
-        ids, pose = self.trajectory()
-        pos = pose[:, :, :2]
+        """The run's summary from the running statistics (:mod:`swarm.model.running`): the
+        percentiles within its documented error, the rest as the per-tick arrays gave."""
+        self._fold_telemetry()
+        uavs = [self.running[uid].metrics(uid) for uid in sorted(self.running)]
         return RunSummary(
-            scenario=sc.scenario.name,
-            solver=sc.solver.kind,
-            ticks=len(self.truth),
+            scenario=self.sc.scenario.name,
+            solver=self.sc.solver.kind,
+            ticks=self.ticks_run,
             wall_time_s=getattr(self, "wall_time_s", 0.0),
-            min_separation_m=min_separation(pos) if len(ids) > 1 else float("inf"),
+            min_separation_m=self.min_separation_m,
             uavs=uavs,
         )
 
@@ -504,25 +711,55 @@ class Plant:
             wall_time_s=s.wall_time_s,
             min_separation_m=s.min_separation_m if math.isfinite(s.min_separation_m) else 0.0,
             command_misses=self.command_misses,
-            departures=len(self.departures),
+            departures=self.departures_total,
         )
         for u in s.uavs:
             msg.add_uav_summary(m, u)
         return m
 
     def trajectory(self) -> tuple[np.ndarray, np.ndarray]:
-        """(ids (N,), poses (K, N, 3)) of every UAV that flew (NaN where absent)."""
+        """(ids (N,), poses (K, N, 3) [m, m, rad]) of every UAV that joined (NaN where absent);
+        kept only with ``keep_trajectory`` (else K = 0)."""
         ids = sorted(self.chain.ever)
+        col = {u: j for j, u in enumerate(ids)}
         pos = np.full((len(self.truth), len(ids), 3), np.nan)
-        for k, poses in enumerate(self.truth):
-            for j, u in enumerate(ids):
-                if u in poses:
-                    pos[k, j] = poses[u]
+        for k, (flying, poses) in enumerate(self.truth):
+            pos[k, [col[u] for u in flying]] = poses
         return np.asarray(ids), pos
+
+
+def _limits(args: argparse.Namespace, sc: cfg.Scenario) -> dict:
+    """The plant's join limits from ``args`` (defaults where a caller's namespace lacks them),
+    checked against each other: ValueError names the option and the allowed range."""
+    starts = args.min_agents or sc.fleet.count
+    lim = dict(
+        # default: MAX_UAVS, or the run's own size if larger (a given --max-uavs is checked)
+        max_uavs=getattr(args, "max_uavs", None) or max(MAX_UAVS, starts),
+        max_uav_id=getattr(args, "max_uav_id", None) or max(MAX_UAV_ID, 2 * starts),
+        join_rate_per_s=getattr(args, "join_rate", None) or JOIN_RATE_PER_S,
+        join_burst=getattr(args, "join_burst", None) or JOIN_BURST,
+        join_token_timeout_s=getattr(args, "join_token_timeout", None) or JOIN_TOKEN_TIMEOUT_S,
+    )
+    if lim["max_uavs"] < starts:
+        raise ValueError(
+            f"--max-uavs {lim['max_uavs']} is below the {starts} agents the run starts with "
+            f"(--min-agents or fleet.count): allowed {starts} or more"
+        )
+    if not lim["max_uavs"] < lim["max_uav_id"] <= keys.MAX_UAV_ID:
+        raise ValueError(
+            f"--max-uav-id {lim['max_uav_id']} must be in {lim['max_uavs'] + 1}.."
+            f"{keys.MAX_UAV_ID} (above --max-uavs {lim['max_uavs']})"
+        )
+    return lim
 
 
 def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
     run_id = keys.validate_run_id(args.run_id)
+    try:
+        limits = _limits(args, sc)
+    except ValueError as exc:
+        print(f"swarm plant: error: {exc}", file=sys.stderr)
+        return 2
     with Bus(
         mode=args.mode,
         connect=args.connect,
@@ -542,6 +779,8 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             deadline_s=args.deadline_ms / 1000.0,
             departure_grace_s=args.departure_grace,
             command_timeout_s=args.command_timeout,
+            keep_trajectory=bool(args.trajectory),
+            **limits,
         )
         plant.progress = args.progress
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -554,9 +793,10 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
         bus.subscribe_queue(
             keys.uav_topic_wildcard(run_id, keys.Topic.COMMAND), plant.inbox, "command"
         )
-        bus.queryable(keys.join_key(run_id), plant.on_join)
-        bus.queryable(keys.topology_key(run_id), plant.on_topology_query)
-        bus.watch_liveliness(keys.alive_wildcard(run_id), plant.on_liveliness)
+        g = plant.guarded
+        bus.queryable(keys.join_key(run_id), g("join", plant.on_join, plant._join_failed))
+        bus.queryable(keys.topology_key(run_id), g("topology query", plant.on_topology_query))
+        bus.watch_liveliness(keys.alive_wildcard(run_id), g("liveliness", plant.on_liveliness))
         print(
             f"swarm plant: run {run_id}, scenario {sc.scenario.name}, "
             f"waiting for {plant.min_agents} agents",
@@ -577,13 +817,17 @@ def serve(args: argparse.Namespace, sc: cfg.Scenario) -> int:
             policy_commands=plant.hold.policy_commands,
             departures=plant.departures,
             joins=plant.joins,
-            tick_time_p50_s=float(np.percentile(plant.tick_times, 50))
-            if plant.tick_times
-            else None,
-            tick_time_p99_s=float(np.percentile(plant.tick_times, 99))
-            if plant.tick_times
-            else None,
+            departures_total=plant.departures_total,
+            joins_total=plant.joins_total,
+            # within swarm.model.running's bound (0.5 %) of numpy's percentiles
+            tick_time_p50_s=plant.tick_time.percentile(50) if len(plant.tick_time) else None,
+            tick_time_p99_s=plant.tick_time.percentile(99) if len(plant.tick_time) else None,
             malformed_dropped=plant.drops.as_dict(),
+            transport_dropped=bus.drops.as_dict(),  # oversized, inbox full
+            commands_dropped=dict(sorted(plant.commands_dropped.items())),
+            telemetry_late=plant.telemetry_late,
+            joins_refused=dict(sorted(plant.joins_refused.items())),
+            handler_errors=dict(sorted(plant.handler_errors.items())),
         )
         if args.json:
             args.json.write_text(json.dumps(data, indent=2) + "\n")

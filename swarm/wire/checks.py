@@ -156,3 +156,31 @@ def _emit(desc: Descriptor, var: str, body: list[str], env: dict, depth: int, se
         else:
             body.append(f"{pad}{inner} = {var}.{name}\n")
             _emit(sub, inner, body, env, depth, (*seen, desc.full_name))
+
+
+# --- tick plausibility ------------------------------------------------------------------------
+
+TICK_WINDOW = 1000
+"""How far (in ticks) a tick-stamped message may be from the receiver's clock (the plant's
+tick, an agent's last measured tick). Why this size: honest messages are within a few ticks
+(a late command is one to a few ticks behind; an agent answers the measurement it got), and
+1000 ticks is 50 s of the paper's 0.05 s ticks, longer than a departure grace or a Zenoh lease
+after which the plant has removed a silent UAV anyway. Why a window at all: a forged tick of
+2**63 made a receiver treat every later honest message as old (an agent's re-linking froze)
+or kept a summary sample per forged tick. See :func:`tick_plausible`."""
+
+MAX_TICKS_PER_S = 10_000
+"""Ticks a plant can run per wall second at most (lockstep on loopback reaches ~1000; real time
+at --speed 100 with 0.01 s ticks 10,000): a receiver that has heard nothing for ``s`` seconds
+accepts a jump of ``TICK_WINDOW + MAX_TICKS_PER_S * s`` ticks ahead (an agent that was hung)."""
+
+
+def tick_plausible(
+    tick: int, clock: int, silent_s: float = 0.0, *, behind: int | None = TICK_WINDOW
+) -> bool:
+    """True if ``tick`` is within the window of ``clock``: at most ``TICK_WINDOW +
+    MAX_TICKS_PER_S * silent_s`` ahead and ``behind`` ticks behind (None: any tick behind)."""
+    ahead = TICK_WINDOW + MAX_TICKS_PER_S * max(0.0, silent_s)
+    if tick > clock + ahead:
+        return False
+    return behind is None or tick >= clock - behind
