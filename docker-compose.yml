@@ -43,6 +43,9 @@ services:
       - --listen=tcp/0.0.0.0:7447
       - --no-multicast-scouting
       - --rest-http-port=8000
+      # The swarm's message size bound (SWARM_MAX_MESSAGE_BYTES, 8 MiB; zenohd's default is
+      # 1 GiB): a larger message is dropped here instead of reassembled and forwarded.
+      - --cfg=transport/link/rx/max_message_size:8388608
     environment:
       # Receive workers of their own (zenohd's default is 2): a client cut off the network
       # blocks one in a lingering close() for up to 10 s (swarm/cli.py, ZENOH_RUNTIMES).
@@ -98,7 +101,9 @@ services:
       interval: 1s
       timeout: 3s
       retries: 60
-    # A crash restarts it (it reopens the file); the end of the run (exit 0) does not.
+    # A crash restarts it; the end of the run (exit 0) does not. A restart never touches
+    # the file of before: it records into the next part, /recordings/<run>.1.mcap, .2, ...
+    # (each a complete MCAP of what arrived while it ran; `swarm record` opens only new files).
     restart: on-failure
     # SIGTERM finalises the MCAP footer; give it time before SIGKILL.
     stop_grace_period: 20s
