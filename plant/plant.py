@@ -6,7 +6,7 @@ pose (``swarm.control.command_hold``) and count a miss; real time: until the tic
 integrate (``swarm.model.world``), publish the truth.
 Agents join through a queryable and are watched through liveliness tokens.
 
-Defence in depth (every mode, with or without TLS; docs: /tmp/notes/B1-plant-defence.md): a
+Defence in depth (every mode, with or without TLS; docs/security.md): a
 command counts only if its key's UAV id, its header's and a UAV of the chain agree and its tick
 is within :data:`swarm.wire.checks.TICK_WINDOW` of the plant's clock, and its plan is no longer
 than the horizon; anything else is dropped and counted per reason (``commands_dropped`` in the

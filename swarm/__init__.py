@@ -35,6 +35,7 @@ SimResult       the per-tick arrays of a run, :meth:`SimResult.summary`, ``save_
 solve_qp        solve one QP with a projection network, daqp or OSQP -> :class:`QPResult`
 QPResult        a QP's solution, multipliers, residual, iterations
 QPStatus        SOLVED, MAX_ITER, PRIMAL_INFEASIBLE, NUMERICAL_ERROR, INVALID_INPUT, NOT_RUN
+sweep           many runs over seeds, grid values and faults -> one table (``swarm sweep``)
 Scenario        a validated scenario (frozen dataclasses, one per TOML table)
 ConfigError     a bad scenario value; the message names the field
 __version__     the package version
@@ -49,6 +50,7 @@ control     the MPC, the disturbance observer, the controller step, formation, p
 qp          QPs and their solvers: the dual and primal-dual networks, daqp, OSQP
 faults      the fault-rule grammar, the injector, process chaos
 sim         in-process runs (``swarm sim``), faulted runs, :class:`SimResult`
+sweeps      Monte-Carlo sweeps (``swarm sweep``, :func:`sweep`): grid, workers, the table
 wire        Zenoh key expressions and the protobuf messages
 recording   MCAP recording, reading, recovery, ``swarm sim`` outputs
 viz         Rerun replay and the paper's figures (``swarm report``)
@@ -74,10 +76,11 @@ __all__ = [
     "load_scenario",
     "simulate",
     "solve_qp",
+    "sweep",
 ]
 
 if TYPE_CHECKING:
-    from swarm.api import load_scenario, simulate, solve_qp
+    from swarm.api import load_scenario, simulate, solve_qp, sweep
     from swarm.config.scenario import ConfigError, Scenario
     from swarm.qp.problem import QPResult, QPStatus
     from swarm.sim.result import SimResult
@@ -90,11 +93,12 @@ _LAZY = {
     "ConfigError": ("swarm.config.scenario", "ConfigError", False),
     "SimResult": ("swarm.sim.result", "SimResult", True),
     "solve_qp": ("swarm.api", "solve_qp", False),  # settles the kernels on its first call
+    "sweep": ("swarm.api", "sweep", False),  # settles the kernels itself
     "QPResult": ("swarm.qp.problem", "QPResult", True),
     "QPStatus": ("swarm.qp.problem", "QPStatus", True),
 }
-_SUBPACKAGES = ("config", "model", "control", "qp", "faults", "sim", "wire", "recording",
-                "viz", "processes", "runtime", "cli")  # fmt: skip
+_SUBPACKAGES = ("config", "model", "control", "qp", "faults", "sim", "sweeps", "wire",
+                "recording", "viz", "processes", "runtime", "cli")  # fmt: skip
 _LIGHT_SUBPACKAGES = ("config", "runtime", "cli")  # no kernel module among their imports
 
 

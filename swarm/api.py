@@ -1,4 +1,5 @@
-"""The functions of ``import swarm``: :func:`load_scenario`, :func:`simulate`, :func:`solve_qp`.
+"""The functions of ``import swarm``: :func:`load_scenario`, :func:`simulate`, :func:`solve_qp`,
+:func:`sweep`.
 
 This module imports nothing heavy at import time: the numeric kernels are imported inside
 :func:`simulate` and :func:`solve_qp`, after :func:`swarm.runtime.jit.ensure_built` (as
@@ -10,8 +11,11 @@ drift apart.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from collections.abc import Iterable, Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from swarm.config.scenario import SOLVER_KINDS, ConfigError, Scenario
@@ -23,8 +27,9 @@ if TYPE_CHECKING:
     from swarm.faults.injector import Rule
     from swarm.qp.problem import QPResult
     from swarm.sim.result import SimResult
+    from swarm.sweeps import SweepResult
 
-__all__ = ["load_scenario", "simulate", "solve_qp"]
+__all__ = ["load_scenario", "simulate", "solve_qp", "sweep"]
 
 
 _kernels_ready = False
@@ -202,6 +207,13 @@ def simulate(
     return dispatch(sc, solver, _rules(faults), progress=progress)
 
 
+# From this fleet size on, a plain run steps all its controllers in one compiled call per tick
+# (swarm.sim.batch, the same arithmetic: bit-identical trajectories); per-UAV Python then
+# dominates the step (docs/performance.md#large-fleets). Its step and solve times are then the
+# tick's mean per UAV, so smaller fleets keep the per-UAV timings of the serial loop.
+BATCHED_FLEET = 64
+
+
 def dispatch(sc: Scenario, solver: str | None, rules: list[Rule], *, progress: bool) -> SimResult:
     """:func:`simulate` once the kernels are settled and the rules parsed (``swarm sim``
     calls this: ``swarm.runtime.jit.ensure_built`` ran in the CLI's ``main``)."""
@@ -212,9 +224,133 @@ def dispatch(sc: Scenario, solver: str | None, rules: list[Rule], *, progress: b
             from swarm.sim import faulted
 
             return faulted.run(sc, solver, rules=rules, progress=bar.update)
+        from swarm.faults.injector import rules_of_scenario
+
+        if sc.fleet.count >= BATCHED_FLEET and not rules_of_scenario(sc)[0]:
+            from swarm.sim import batch
+
+            return batch.run_batch([(sc, [])], solver, tick_progress=bar.update)[0]
         from swarm.sim import inprocess  # hands a scenario with a [faults] table to faulted.run
 
         return inprocess.run(sc, solver, progress=bar.update)
+
+
+def sweep(
+    scenario: Scenario | str | os.PathLike[str],
+    *,
+    seeds: str | int | Iterable[int] | None = None,
+    grid: Mapping[str, Any] | Iterable[str] | None = None,
+    faults: Iterable[str] = (),
+    solver: str | None = None,
+    overrides: Mapping[str, Any] | Iterable[str] | None = None,
+    workers: int | None = None,
+    cluster: str | None = None,
+    out: str | os.PathLike[str] | None = None,
+    record: bool = False,
+    figures: bool = True,
+    progress: bool = False,
+) -> SweepResult:
+    """Run a scenario over seeds, grid values and fault rules, as ``swarm sweep`` does.
+
+    Every run is :func:`simulate` of one job (the scenario with its grid values and
+    ``scenario.seed``, which seeds the fault rules' streams and a random disturbance), so a
+    run is deterministic from its parameters. A grid point whose runs do not depend on the
+    seed (no random disturbance, no fault rule) runs once instead of once per seed
+    (``result.notes`` says so). The runs go in chunks to ``workers`` local processes, or to a
+    Dask cluster. With ``out`` the table is ``out/runs.parquet``: a later sweep with the same
+    ``out`` skips the runs it holds (a run's id hashes its effective scenario, rules, solver
+    and the package version) and appends the new ones.
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path-like
+        A :class:`Scenario`, a shipped scenario name or a ``.toml`` path.
+    seeds : str, int or iterable of int, optional
+        ``"A:B"`` (seeds A..B-1), one seed, or the seeds. Default: the scenario's own seed.
+    grid : mapping or iterable of str, optional
+        Grid axes: ``{"fleet.count": [3, 5, 10], "fault": "drop:state:p=0,0.1,0.2"}`` (a
+        scenario key and its values; ``"fault"`` a rule whose parameter takes each of the
+        values, or a list of rule strings), or the ``--grid`` strings
+        ``["fleet.count=3,5,10"]``. The runs are their Cartesian product.
+    faults : iterable of str, optional
+        Fault rules of every run (``"drop:state:p=0.2"``, as ``swarm sim --fault``).
+    solver : {"dnn", "pdnn", "exact"}, optional
+        The QP solver of every run. Default: the scenario's ``solver.kind``.
+    overrides : mapping or iterable of str, optional
+        Scenario values of every run, as for :func:`load_scenario`.
+    workers : int, optional
+        Local worker processes (1: in this process). Default: ``os.cpu_count()``.
+    cluster : str, optional
+        A Dask scheduler address (``"tcp://HOST:8786"``); default ``DASK_SCHEDULER_ADDRESS``
+        when set, else local workers. Needs ``pip install 'swarm[cluster]'``.
+    out : str or path-like, optional
+        The output directory: ``runs.parquet``, the figures (``*.png``), with ``record``
+        ``runs/<run_id>.mcap``. None: the table stays in memory (no resume, no files).
+    record : bool, default False
+        Write each run's MCAP recording (needs ``out``).
+    figures : bool, default True
+        Write the figures into ``out`` (:mod:`swarm.viz.sweep_plots`).
+    progress : bool, default False
+        A progress bar with the time left, and the notes, on stderr.
+
+    Returns
+    -------
+    SweepResult
+        ``table`` (:class:`pyarrow.Table`, one row per run x UAV: ``run_id``, ``scenario``,
+        ``seed``, each grid column, ``faults``, ``solver``, ``uav_index``, ``uav_id``, then
+        every metric of :meth:`SimResult.summary`), ``path``, the counts ``runs``,
+        ``executed``, ``skipped``, ``failed``, and ``format()``: the median, p95 and max of
+        the error metrics per grid point.
+
+    Raises
+    ------
+    ConfigError
+        A scenario value, grid key or value, seed range, fault rule, worker count or
+        cluster address is invalid; the message names it.
+
+    Examples
+    --------
+    >>> import swarm
+    >>> res = swarm.sweep("paper-disturbed", seeds="0:2", faults=["drop:state:p=0.2"],
+    ...                   grid={"fleet.count": [3, 4]}, overrides={"scenario.duration_s": 10},
+    ...                   workers=1)
+    >>> res.runs, res.table.num_rows            # 2 counts x 2 seeds; 3 + 4 UAVs per seed
+    (4, 14)
+    >>> sorted(set(res.table.column("fleet.count").to_pylist()))
+    [3, 4]
+    >>> print(res.format())                     # doctest: +SKIP
+    grid point     metric                   runs   n  median  p95  max
+    fleet.count=3  rms_error_second_half_m     2   6  ...
+    """
+    from swarm.sweeps import run_sweep
+
+    ensure_kernels()  # before any kernel import, here or in a worker
+    if isinstance(scenario, str | os.PathLike):
+        scenario = load_scenario(scenario)
+    elif not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario: expected a Scenario, a name or a path, got {scenario!r}")
+    say = (lambda text: print(f"swarm sweep: {text}", file=sys.stderr)) if progress else None
+    with _sweep_progress(progress) as bar:
+        res = run_sweep(
+            scenario, seeds=seeds, grid=grid, solver=solver,
+            faults=[faults] if isinstance(faults, str) else list(faults),
+            overrides=_override_items(overrides), workers=workers, cluster=cluster, out=out,
+            record=record, progress=bar, say=say,
+        )  # fmt: skip
+    if figures and out is not None and res.table.num_rows:
+        from swarm.sweeps._summary import grid_columns
+        from swarm.viz.sweep_plots import write_figures
+
+        res.figures = write_figures(res.table, Path(out), grid=grid_columns(res.table))
+    return res
+
+
+@contextlib.contextmanager
+def _sweep_progress(enabled: bool):
+    from swarm.runtime.progress import Progress
+
+    with Progress(1, enabled=enabled, delay_s=0.0, eta=True) as bar:
+        yield bar.update
 
 
 def solve_qp(

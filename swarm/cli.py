@@ -1,4 +1,5 @@
-"""The ``swarm`` command line: sim, up, plant, agent, router, record, replay, report, recover.
+"""The ``swarm`` command line: sim, sweep, up, plant, agent, router, record, replay, report,
+recover.
 
 Errors in user input (scenario files, ``--set`` values, arguments) print one line
 ``swarm: error: ...`` and exit with code 2, never a traceback.
@@ -119,6 +120,7 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
         help="Zenoh endpoint to listen on (repeatable)",
     )
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
+    _add_credentials(p)
     p.add_argument(
         "--mode",
         choices=("peer", "client"),
@@ -130,6 +132,22 @@ def _add_zenoh(p: argparse.ArgumentParser) -> None:
         "--run-id",
         default=_env("SWARM_RUN_ID", "default"),
         help="run id scoping every key expression [env SWARM_RUN_ID, default 'default']",
+    )
+
+
+def _add_credentials(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--credentials",
+        type=Path,
+        metavar="DIR",
+        help="a set from `swarm credentials init`: TLS with this role's certificate, as a Zenoh "
+        "client of the router (docs/security.md); instead of --zenoh-config",
+    )
+    p.add_argument(
+        "--credentials-role",
+        metavar="ROLE",
+        help="the role in DIR (default: plant, recorder, router; an agent: uav-<--id>, the "
+        "leader uav-1; an agent with --uavs M: a group role uavs-I-J, as swarm up issues)",
     )
 
 
@@ -178,6 +196,46 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_faults(p)
 
+    p = sub.add_parser(
+        "sweep",
+        help="Monte-Carlo sweep: many in-process runs over seeds, grid values and faults",
+        description="Run SCENARIO for every seed and grid point, in worker processes (or on "
+        "a Dask cluster), into one table DIR/runs.parquet (one row per run x UAV) and "
+        "figures DIR/*.png. A re-run with the same DIR skips the runs already in the table.",
+    )
+    _add_scenario(p)
+    p.add_argument("--seeds", metavar="A:B", help="seeds A..B-1 (default: the scenario's seed)")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a grid axis: a scenario key and its values (fleet.count=3,5,10), or a fault "
+        "rule whose parameter takes each value ('fault=drop:state:p=0,0.1,0.2'); repeatable, "
+        "the runs are the product",
+    )
+    _add_faults(p)
+    p.add_argument("--solver", choices=SOLVER_KINDS, help="QP solver (default: scenario's)")
+    p.add_argument(
+        "--workers",
+        type=_count(1, 1024),
+        default=None,
+        metavar="N",
+        help="local worker processes (default: the number of CPUs; 1: in this process)",
+    )
+    p.add_argument(
+        "--cluster",
+        default=None,
+        metavar="ADDRESS",
+        help="a Dask scheduler, e.g. tcp://HOST:8786 (pip install 'swarm[cluster]') "
+        "[env DASK_SCHEDULER_ADDRESS]",
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, metavar="DIR", help="output directory "
+        "(default sweeps/<scenario>)",
+    )  # fmt: skip
+    p.add_argument("--record", action="store_true", help="write each run's DIR/runs/<id>.mcap")
+
     p = sub.add_parser("up", help="run router, plant, agents and recorder as local processes")
     _add_scenario(p)
     p.add_argument(
@@ -211,13 +269,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--port", type=_count(0, 65535), default=0, help="router TCP port (0: pick a free one)"
     )
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--secure",
+        dest="secure",
+        action="store_true",
+        default=None,
+        help="TLS with a certificate per process and the router's access control, from a "
+        "credential set made for this run (docs/security.md); every process a Zenoh client "
+        "(the default)",
+    )
+    g.add_argument(
+        "--insecure",
+        dest="secure",
+        action="store_false",
+        help="plain TCP, no authentication (needed for --mode peer; see docs/security.md)",
+    )
     p.add_argument(
         "--mode",
         choices=("auto", "peer", "client"),
         default="auto",
-        help="Zenoh mode of every process: peer (direct links), client (all through the "
-        "router) or auto (default: peer below 20 agent processes, client from 20 on: the "
-        "full mesh costs CPU and memory; measured in README 'Measured performance')",
+        help="Zenoh mode of every process: peer (direct links; needs --insecure), client (all "
+        "through the router) or auto (default: client; with --insecure peer below 20 agent "
+        "processes, client from 20 on: the full mesh costs CPU and memory)",
     )
     p.add_argument(
         "--timeout", type=_positive_float, default=600.0, help="give up after this many seconds"
@@ -254,8 +328,42 @@ def build_parser() -> argparse.ArgumentParser:
         default=3.0,
         help="seconds a UAV's liveliness token must stay gone before it counts as departed",
     )
+    p.add_argument(
+        "--max-uavs",
+        type=_count(1, 100_000),
+        default=None,
+        help="UAVs the chain holds at once (default 1000, or the run's size if larger; before "
+        "the start: the agents the run starts with); further joins get 'chain full'",
+    )
+    p.add_argument(
+        "--max-uav-id",
+        type=_count(2, 2**32 - 1),
+        default=None,
+        help="largest UAV id a join may ask for or get (default 100000, above --max-uavs)",
+    )
+    p.add_argument(
+        "--join-rate",
+        type=_positive_float,
+        default=50.0,
+        help="joins per second accepted on average (default 50; more get 'rate limited')",
+    )
+    p.add_argument(
+        "--join-burst", type=_count(1, 100_000), default=100, help="joins at once (default 100)"
+    )
+    p.add_argument(
+        "--join-token-timeout",
+        type=_positive_float,
+        default=30.0,
+        help="seconds a joined agent has to show its liveliness token before its join is "
+        "forgotten (default 30)",
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="write the summary as JSON")
-    p.add_argument("--trajectory", type=Path, metavar="PATH", help="write true states to .npz")
+    p.add_argument(
+        "--trajectory",
+        type=Path,
+        metavar="PATH",
+        help="write true states to .npz (keeps every tick's poses: memory grows with the run)",
+    )
     p.add_argument("--progress", action="store_true", help="print PROGRESS lines (for swarm up)")
     _add_cpu_latency(p)
     _add_faults(p)
@@ -289,6 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="endpoint to listen on (default tcp/0.0.0.0:7447)",
     )
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config file")
+    _add_credentials(p)
 
     p = sub.add_parser("record", help="record a run to MCAP (and stream to Rerun)")
     _add_zenoh(p)
@@ -321,6 +430,10 @@ def build_parser() -> argparse.ArgumentParser:
         "missing.",
     )
     p.add_argument("action", choices=("build", "status"), help="build the module, or show")
+
+    from swarm.security.roles import add_parser as add_credentials_parser
+
+    add_credentials_parser(sub)
 
     p = sub.add_parser("recover", help="restore a complete MCAP file from a truncated one")
     p.add_argument("file", type=Path)
@@ -355,6 +468,26 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from swarm import api, config
+
+    sc = config.load(args.scenario, args.overrides)
+    out = args.out or Path("sweeps") / re.sub(r"[^A-Za-z0-9_.-]", "_", sc.scenario.name)
+    res = api.sweep(sc, seeds=args.seeds, grid=args.grid, faults=args.faults,
+                    solver=args.solver, workers=args.workers, cluster=args.cluster, out=out,
+                    record=args.record, progress=True)  # fmt: skip
+    print(
+        f"sweep: {res.runs} runs, {res.executed} run now, {res.skipped} already in the table, "
+        f"{len(res.failed)} failed; {res.table.num_rows} rows; {res.wall_time_s:.1f} s"
+    )
+    print(res.format())
+    for path in [res.path, *res.figures]:
+        print(f"wrote {path}")
+    for run_id, error in res.failed[:5]:
+        print(f"swarm: run {run_id} failed: {error}", file=sys.stderr)
+    return 1 if res.failed else 0
+
+
 def cmd_kernels(args: argparse.Namespace) -> int:
     from swarm.runtime import jit
 
@@ -381,6 +514,7 @@ def cmd_kernels(args: argparse.Namespace) -> int:
 
 COMMANDS = {
     "sim": cmd_sim,
+    "sweep": cmd_sweep,
     "kernels": cmd_kernels,
     "up": "swarm.processes.launcher:main",
     "plant": "swarm.plant.plant:main",
@@ -390,6 +524,7 @@ COMMANDS = {
     "replay": "swarm.viz.replay:main",
     "report": "swarm.viz.report:main",
     "recover": "swarm.recording.recover:recover_main",
+    "credentials": "swarm.security.credentials:main",
 }
 
 
@@ -430,11 +565,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command in ZENOH_RUNTIMES:
         os.environ.setdefault("ZENOH_RUNTIME", ZENOH_RUNTIMES[args.command])
     handler = COMMANDS[args.command]
+    if getattr(args, "credentials", None) is not None:
+        from swarm.security.roles import CredentialError, apply_credentials
+
+        try:
+            apply_credentials(args, args.command)  # --zenoh-config: the role's, client mode
+        except CredentialError as exc:
+            print(f"swarm: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
     from swarm.runtime import jit
 
+    if args.command == "sim":  # a bad scenario (one too large for memory) before a kernel build
+        from swarm import config
+
+        try:
+            config.load(args.scenario, args.overrides)
+        except ConfigError as exc:
+            print(f"swarm: error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
     try:
         jit.mode()  # SWARM_KERNELS validated
-        if args.command in ("sim", "up"):  # before any kernel is imported, here or in a child
+        if args.command in ("sim", "sweep", "up"):  # before any kernel import, here or a child
             jit.ensure_built()
     except jit.KernelError as exc:  # one line, the cause named: never a traceback
         print(f"swarm: error: {exc}", file=sys.stderr)

@@ -25,6 +25,7 @@ PUBLIC = {
     "load_scenario",
     "simulate",
     "solve_qp",
+    "sweep",
 }
 # Wall-clock measurements: they differ between any two runs (checked to vary, below).
 TIMINGS = {"wall_time_s", "solve_time_p50_s", "solve_time_p99_s"}
@@ -167,7 +168,7 @@ def test_all_is_the_documented_list_and_every_name_resolves():
     assert swarm.config.replace is not None  # subpackages on first access
 
 
-@pytest.mark.parametrize("name", ["load_scenario", "simulate", "solve_qp"])
+@pytest.mark.parametrize("name", ["load_scenario", "simulate", "solve_qp", "sweep"])
 def test_every_function_has_a_numpydoc_docstring(name):
     doc = getattr(swarm, name).__doc__
     for section in ("Parameters", "Returns", "Raises", "Examples"):

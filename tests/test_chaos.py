@@ -70,13 +70,13 @@ def test_process_chaos_needs_one_uav_per_process():
     assert "--uavs-per-agent 1" in err and "Traceback" not in err
 
 
-def _up_with_chaos(tmp_path, *actions: str) -> tuple[str, dict]:
+def _up_with_chaos(tmp_path, *actions: str, insecure: bool = False) -> tuple[str, dict]:
     """`swarm up paper` in real time at 10x with the chaos ``actions``: (stderr, summary)."""
     out = tmp_path / "s.json"
     chaos = [x for a in actions for x in ("--chaos", a)]
     proc = start(
         "up", "paper", "--no-record", "--realtime", "--speed", "10", "--json", str(out),
-        *chaos, "--timeout", "120",
+        *chaos, "--timeout", "120", *(["--insecure"] if insecure else []),
     )  # fmt: skip
     _, err = proc.communicate(timeout=180)
     assert proc.returncode == 0, err[-3000:]
@@ -101,10 +101,24 @@ def test_a_follower_hung_past_the_departure_grace_rejoins_as_a_new_uav(tmp_path)
     (its 1 s lease, then the 3 s departure grace). Continued, its agent used to idle until
     the end of the run; now it finds its UAV gone from the plant's chain, joins again and
     flies the new UAV 4 at the tail, which converges. The launcher knows the process under
-    its new UAV id too (a later chaos action on UAV 4 reaches it)."""
-    err, s = _up_with_chaos(tmp_path, "stop:2@40-100", "stop:4@185-186")
+    its new UAV id too (a later chaos action on UAV 4 reaches it). Insecure: a secure agent
+    asks for its certificate's UAV id (see the next test)."""
+    err, s = _up_with_chaos(tmp_path, "stop:2@40-100", "stop:4@185-186", insecure=True)
     assert "SIGSTOP UAV 4 at t = 185 s" in err, err[-3000:]
     assert s["departures"] == [2]
     assert sorted(s["joins"]) == [1, 2, 3, 4]
     final = {u["id"]: u["final_error_m"] for u in s["uavs"]}
     assert final[4] < 0.5 and final[3] < 0.5, final  # UAV 3 re-linked to the leader
+
+
+def test_a_hung_follower_rejoins_under_its_own_id_when_secure(tmp_path):
+    """The same hang with credentials (the default): the agent holds uav-2's certificate and
+    asks for UAV 2 again, so it rejoins as UAV 2 at the tail; no UAV 4 is made."""
+    err, s = _up_with_chaos(tmp_path, "stop:2@40-100", "stop:4@185-186")
+    assert s["secure"] is True
+    assert "no live agent flies UAV 4" in err, err[-3000:]
+    assert s["departures"] == [2]
+    assert sorted(s["joins"]) == [1, 2, 2, 3]
+    final = {u["id"]: u["final_error_m"] for u in s["uavs"]}
+    assert sorted(final) == [1, 2, 3]
+    assert final[2] < 0.5 and final[3] < 0.5, final

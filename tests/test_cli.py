@@ -152,12 +152,18 @@ def test_every_subcommand_has_help():
 @pytest.mark.parametrize(
     ("argv", "mode"),
     [
-        (["up", "paper"], "peer"),  # 3 agent processes
-        (["up", "paper", "--followers", "18"], "peer"),  # 19
-        (["up", "paper", "--followers", "19"], "client"),  # 20: the mesh costs more than a hop
-        (["up", "paper", "--followers", "49", "--uavs-per-agent", "25"], "peer"),  # 2 processes
-        (["up", "paper", "--followers", "49", "--mode", "peer"], "peer"),  # explicit wins
+        # Secure (the default): every process a client of the router, whose ACL sees it all.
+        (["up", "paper"], "client"),
+        (["up", "paper", "--secure"], "client"),
+        (["up", "paper", "--followers", "49", "--uavs-per-agent", "25"], "client"),
         (["up", "paper", "--mode", "client"], "client"),
+        # --insecure: auto by the agent process count.
+        (["up", "paper", "--insecure"], "peer"),  # 3 agent processes
+        (["up", "paper", "--insecure", "--followers", "18"], "peer"),  # 19
+        (["up", "paper", "--insecure", "--followers", "19"], "client"),  # 20: mesh > a hop
+        (["up", "paper", "--insecure", "--followers", "49", "--uavs-per-agent", "25"], "peer"),
+        (["up", "paper", "--insecure", "--followers", "49", "--mode", "peer"], "peer"),  # explicit
+        (["up", "paper", "--insecure", "--mode", "client"], "client"),
     ],
 )
 def test_swarm_up_picks_the_zenoh_mode_by_process_count(argv, mode):
@@ -169,8 +175,18 @@ def test_swarm_up_picks_the_zenoh_mode_by_process_count(argv, mode):
     launcher = Launcher(parse_args(argv))
     try:
         assert launcher.zenoh_mode() == mode
+        assert launcher.secure is ("--insecure" not in argv)
     finally:
         shutil.rmtree(launcher.log_dir)
+
+
+@pytest.mark.parametrize("extra", [[], ["--secure"]])
+def test_swarm_up_refuses_peer_mode_unless_insecure(extra):
+    out = _swarm("up", "paper", "--mode", "peer", *extra)
+    assert out.returncode == 2
+    assert out.stderr.strip() == (
+        "swarm: error: --mode peer: peer mode bypasses the router's access control; add --insecure"
+    )
 
 
 def test_a_closed_pipe_ends_quietly():

@@ -89,16 +89,20 @@ def test_several_uavs_per_agent_process_reproduce_sim(router, tmp_path):
     assert np.abs(got["pose"] - ref.pose[: ref.scenario.ticks]).max() <= 1e-9
 
 
-@pytest.mark.parametrize("mode", ["auto", "client"])
-def test_up_with_ten_followers_converges(tmp_path, mode):
-    """Peer mode (auto picks it for 11 processes) and client mode (every message through the
-    router, the default from 20 processes on)."""
+@pytest.mark.parametrize(
+    "bus", [["--insecure", "--mode", "auto"], ["--insecure", "--mode", "client"], []]
+)
+def test_up_with_ten_followers_converges(tmp_path, bus):
+    """Insecure peer mode (auto picks it for 11 processes), insecure client mode (every
+    message through the router, auto's pick from 20 processes on) and the default: secure, every
+    process a TLS client of the router."""
     out = tmp_path / "up.json"
     proc = start("up", "paper", "--followers", "10", "--no-record", "--json", str(out),
-                 "--timeout", "240", "--mode", mode)  # fmt: skip
+                 "--timeout", "240", *bus)  # fmt: skip
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err[-3000:]
     summary = json.loads(out.read_text())
+    assert summary["secure"] is ("--insecure" not in bus)
     assert len(summary["uavs"]) == 11
     for u in summary["uavs"]:
         assert u["rms_error_second_half_m"] < 0.05, u

@@ -34,7 +34,9 @@ LAYERS: dict[str, set[str]] = {
     "faults": {"config", "control", "wire"},
     "sim": {"runtime", "config", "model", "qp", "control", "wire", "faults"},
     "recording": {"config", "model", "qp", "wire", "faults"},
+    "sweeps": {"runtime", "config", "model", "faults", "sim", "recording"},
     "viz": {"config", "model", "qp", "wire", "recording"},
+    "security": {"wire"},
 }
 TOP = {"processes", "agents", "plant", "cli", "__init__", "__main__", "api"}
 MATHS = ("model", "control", "qp")

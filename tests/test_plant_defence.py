@@ -1,6 +1,6 @@
 """Defence in depth of the plant and the agents against forged or absurd wire traffic.
 
-Each test names the attack it answers (/tmp/notes/B1-plant-defence.md has the table). The
+Each test names the attack it answers (docs/security.md has the table). The
 handler tests call the plant's and the agent's handlers directly, as Zenoh's threads do; the
 process tests run the real plant and agents on loopback with a saboteur on the same bus.
 """

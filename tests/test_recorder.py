@@ -113,7 +113,15 @@ def test_metrics_from_the_mcap_equal_the_plant_summary(recorded):
     got = recompute_summary(rec).to_dict()
     assert got["ticks"] == summary["ticks"]
     assert got["min_separation_m"] == summary["min_separation_m"]
-    assert got["uavs"] == summary["uavs"]  # exact: the same telemetry, the same functions
+    # The same telemetry: exact, but for the plant's percentiles, which come from its bounded
+    # quantile sketch (swarm.model.running: within 0.5 % + 1e-12 of numpy's).
+    assert [u["id"] for u in got["uavs"]] == [u["id"] for u in summary["uavs"]]
+    for mine, plants in zip(got["uavs"], summary["uavs"], strict=True):
+        for field, value in mine.items():
+            if "_p50" in field or "_p99" in field:
+                assert abs(plants[field] - value) <= 0.005 * abs(value) + 1e-12, field
+            else:
+                assert plants[field] == pytest.approx(value, rel=1e-12, abs=1e-15), field
 
 
 def test_bad_run_id_is_a_usage_error(tmp_path):

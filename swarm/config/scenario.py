@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import tomllib
 import typing
 from dataclasses import dataclass, field
@@ -20,6 +21,49 @@ INF = math.inf
 
 class ConfigError(ValueError):
     """A scenario file, key or value is not acceptable. The message is one line."""
+
+
+# ---------------------------------------------------------------- memory bounds
+BYTES_PER_UAV_TICK = 512
+"""Bytes a run keeps per UAV and tick, the estimate the scenario is bounded with: the in-process
+simulation's per-tick arrays take 220 B (swarm.sim.result.TickLog: 20 float64 columns, status,
+iterations, residual, two times, the pose), a recording read back 304 B (38 float64 columns,
+swarm.recording.arrays); 512 B leaves room for the copies made on the way (summary, outputs)."""
+
+MEMORY_LIMIT_ENV = "SWARM_MEMORY_LIMIT_GIB"
+"""Environment variable: the memory a run's arrays may take, in GiB (default: half the
+physical memory)."""
+
+
+def memory_limit_bytes() -> int:
+    """The bytes a run's (or a read recording's) arrays may take: ``SWARM_MEMORY_LIMIT_GIB``
+    GiB if set, else half of the physical memory (8 GiB where it cannot be read)."""
+    text = os.environ.get(MEMORY_LIMIT_ENV, "").strip()
+    if text:
+        try:
+            gib = float(text)
+        except ValueError:
+            gib = math.nan
+        if not (math.isfinite(gib) and gib > 0):
+            raise ConfigError(f"{MEMORY_LIMIT_ENV}: got {text!r}; expected a number of GiB > 0")
+        return int(gib * 2**30)
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") // 2
+    except (ValueError, OSError):  # not a POSIX system that reports it
+        return 8 * 2**30
+
+
+def _num(x: float) -> str:
+    """1000000.0 -> "1,000,000", 0.001 -> "0.001"."""
+    return f"{int(x):,}" if x == int(x) and abs(x) < 1e15 else f"{x:g}"
+
+
+def format_bytes(n: float) -> str:
+    """1.5 GiB, 36 TiB, 512 KiB: binary units, 3 significant digits."""
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n:.0f} B"
 
 
 def _f(default: Any, lo: float = -INF, hi: float = INF, choices: tuple = (), doc: str = ""):
@@ -56,7 +100,7 @@ class ReferenceSection:
 
 @dataclass(frozen=True)
 class FleetSection:
-    count: int = _f(3, 1, 1000, doc="UAVs in the chain, leader included")
+    count: int = _f(3, 1, 10_000, doc="UAVs in the chain, leader included")
     initial_poses: list[tuple[float, float, float]] = _f(  # noqa: RUF009 (a default_factory)
         [(-15.0, -10.0, 0.15), (-45.0, 10.0, -0.10), (-70.0, -15.0, 0.20)],
         doc="[x_m, y_m, theta_rad] per UAV; UAVs beyond the list spawn behind the last",
@@ -269,6 +313,27 @@ def _cross_checks(sc: Scenario) -> None:
     if sc.ticks < 1:
         raise ConfigError(
             f"scenario.duration_s: got {sc.scenario.duration_s}; must be >= scenario.dt_s"
+        )
+    _check_memory(sc)
+
+
+def _check_memory(sc: Scenario) -> None:
+    """The run's per-tick arrays (ticks x UAVs x BYTES_PER_UAV_TICK) within memory_limit_bytes(),
+    checked here so that a run too large fails before anything is allocated."""
+    uav_ticks = sc.ticks * sc.fleet.count
+    need, limit = uav_ticks * BYTES_PER_UAV_TICK, memory_limit_bytes()
+    if need > limit:
+        env = MEMORY_LIMIT_ENV
+        how = (
+            f"set by {env}"
+            if os.environ.get(env, "").strip()
+            else f"half the physical memory; {env} sets it"
+        )
+        raise ConfigError(
+            f"scenario.duration_s / scenario.dt_s x fleet.count = {_num(sc.scenario.duration_s)} s"
+            f" / {_num(sc.scenario.dt_s)} s x {sc.fleet.count} = {uav_ticks:.3g} UAV-ticks needs "
+            f"~{format_bytes(need)} ({BYTES_PER_UAV_TICK} B each); the limit is "
+            f"{format_bytes(limit)} ({how})"
         )
 
 

@@ -4,6 +4,16 @@ One command, no Docker, no external router: a Zenoh router on a free loopback po
 one agent per UAV and the recorder, all children of this process. On completion, Ctrl-C or any
 child's failure every child is stopped (SIGTERM, then SIGKILL), and the one that failed is
 named with the tail of its stderr. Children also die with the launcher (PR_SET_PDEATHSIG).
+
+Secure by default (``--insecure`` to opt out): the launcher first issues a credential set for
+the run alone (``swarm.security``: a CA, a certificate per process, the router's access control
+scoped to the run id) in a private temporary directory, removed when the run ends. The router
+then listens on TLS only and every other process is a Zenoh client holding its role's
+certificate: the plant ``plant``, the recorder ``recorder``, the agent of UAV k ``uav-k``, an
+agent flying UAVs i..j (``--uavs-per-agent``) the group role ``uavs-i-j``. Agents join one
+after the other (the next starts once the last one's UAVs joined), so each UAV's id is its
+chain position, as in an insecure run. ``--mode peer`` needs ``--insecure``: peers' direct
+links would bypass the router's access control; ``--mode auto`` is client when secure.
 """
 
 from __future__ import annotations
@@ -14,6 +24,7 @@ import ctypes
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -30,6 +41,7 @@ from swarm.faults.injector import parse_rules
 from swarm.model.metrics import RunSummary, UavMetrics, format_table
 from swarm.runtime.cpu_latency import cpu_latency_request
 from swarm.runtime.progress import Progress
+from swarm.security.policy import group_role
 
 _PR_SET_PDEATHSIG = 1
 
@@ -88,6 +100,10 @@ class Child:
 
 
 CLIENT_FROM_PROCESSES = 20  # agent processes from which `swarm up --mode auto` picks client
+# `swarm up` without --secure/--insecure. bench/secure.py: secure/insecure tick p50 0.97x at
+# N = 3 in client mode (8 + 8 runs), so the access-controlled bus costs no measurable tick.
+SECURE_DEFAULT = True
+JOIN_WAIT_S = 120.0  # a secure run's agent that has not joined by then fails the run
 
 
 def swarm_cmd(*args: str) -> list[str]:
@@ -109,7 +125,6 @@ class Launcher:
         self.overrides = overrides
         self.run_id = f"{self.sc.scenario.name}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}"
         self.children: list[Child] = []
-        self.log_dir = Path(tempfile.mkdtemp(prefix="swarm-up-"))
         self.summary: dict | None = None
         self.progress = Progress(self.sc.ticks)
         self.failed: Child | None = None
@@ -120,10 +135,19 @@ class Launcher:
             raise cfg.ConfigError(
                 "--chaos kill/stop act on one UAV's process: they need --uavs-per-agent 1"
             )
+        secure = getattr(args, "secure", None)
+        self.secure = SECURE_DEFAULT if secure is None else bool(secure)
+        if self.secure and getattr(args, "mode", "auto") == "peer":
+            raise cfg.ConfigError(
+                "--mode peer: peer mode bypasses the router's access control; add --insecure"
+            )
+        self.credentials: Path | None = None  # the run's credential set (secure)
+        self.credential_setup_s: float | None = None
         self.sim_time_s = 0.0
         self.uav_of: dict[int, Child] = {}  # UAV id -> the agent flying it
         self.later: list[tuple[float, object]] = []  # (wall time, action) to do later
         self.expected_exit: set[int] = set()  # pids we killed on purpose
+        self.log_dir = Path(tempfile.mkdtemp(prefix="swarm-up-"))  # last: a refusal leaves none
 
     def _on_plant_line(self, child: Child, line: str) -> None:
         if line.startswith("PROGRESS "):
@@ -139,6 +163,8 @@ class Launcher:
         4.2 / 15.7 / 44 ms per tick at N = 10 / 30 / 50, client 5.0 / 12.7 / 26 ms; 89 MB
         per agent in a 50-peer mesh, 70 MB as clients)."""
         mode = getattr(self.args, "mode", "auto") or "auto"
+        if self.secure:
+            return "client"
         if mode != "auto":
             return mode
         processes = -(-self.sc.fleet.count // self.uavs_per_agent)
@@ -150,21 +176,47 @@ class Launcher:
         self.children.append(child)
         return child
 
+    def agent_spans(self) -> list[tuple[int, int]]:
+        """(first, last) UAV id of each agent process, in start order."""
+        n, m = self.sc.fleet.count, self.uavs_per_agent
+        return [(first, min(first + m - 1, n)) for first in range(1, n + 1, m)]
+
+    def make_credentials(self) -> list[str]:
+        """A credential set for this run alone, in a private temporary directory; the
+        ``--credentials DIR`` argument every child gets. With several UAVs per agent, a group
+        role per agent process (its certificate admits exactly its UAVs' keys) instead of
+        one role per UAV."""
+        from swarm.security.credentials import init_credentials  # cryptography: secure only
+
+        t0 = time.perf_counter()
+        tmp = Path(tempfile.mkdtemp(prefix="swarm-up-credentials-"))  # 0700
+        self.credentials = tmp / "credentials"
+        grouped = self.uavs_per_agent > 1
+        init_credentials(
+            self.credentials,
+            self.sc.fleet.count,
+            run=self.run_id,
+            groups=self.agent_spans() if grouped else (),
+            uav_roles=not grouped,
+        )
+        self.credential_setup_s = time.perf_counter() - t0
+        return ["--credentials", str(self.credentials)]
+
+    def remove_credentials(self) -> None:
+        if self.credentials is not None:
+            shutil.rmtree(self.credentials.parent, ignore_errors=True)
+
     def start_all(self) -> None:
         a = self.args
         port = a.port or free_port()
-        self.endpoint = f"tcp/127.0.0.1:{port}"
-        self.router = self.spawn("router", swarm_cmd("router", "--listen", self.endpoint))
-        common = [
-            "--connect",
-            self.endpoint,
-            "--run-id",
-            self.run_id,
-            "--listen",
-            "tcp/127.0.0.1:0",
-            "--mode",
-            self.zenoh_mode(),
-        ]
+        creds = self.make_credentials() if self.secure else []
+        self.endpoint = f"{'tls' if self.secure else 'tcp'}/127.0.0.1:{port}"
+        self.router = self.spawn("router", swarm_cmd("router", "--listen", self.endpoint, *creds))
+        common = ["--connect", self.endpoint, "--run-id", self.run_id]
+        if self.secure:
+            common += creds  # client mode, no listen endpoint: --credentials sets both
+        else:
+            common += ["--listen", "tcp/127.0.0.1:0", "--mode", self.zenoh_mode()]
         faults = [x for f in a.faults for x in ("--fault", f)]
         sets = [x for o in self.overrides for x in ("--set", o)]
         if not a.no_record:
@@ -186,15 +238,40 @@ class Launcher:
         plant = ["plant", a.scenario, *sets, *common, "--progress", *faults]
         if a.realtime:
             plant += ["--realtime", "--speed", str(a.speed)]
+        if self.secure:  # the agents join one by one, each within JOIN_WAIT_S (wait_joined)
+            plant += ["--join-timeout", f"{JOIN_WAIT_S * self.sc.fleet.count:g}"]
         self.plant = self.spawn("plant", swarm_cmd(*plant), self._on_plant_line)
         self.agent_args = [*common, *faults]
+        if self.secure:
+            for first, last in self.agent_spans():
+                role = "leader" if first == 1 else "follower"
+                if self.uavs_per_agent == 1:
+                    child = self.spawn_agent(role, uav_id=first)
+                else:
+                    group = group_role(first, last)
+                    child = self.spawn_agent(role, uavs=last - first + 1, credentials_role=group)
+                self.wait_joined(child, range(first, last + 1))
+            return
         m, left = self.uavs_per_agent, self.sc.fleet.count
         while left > 0:
             n = min(m, left)
             self.spawn_agent("leader" if left == self.sc.fleet.count else "follower", uavs=n)
             left -= n
 
-    def spawn_agent(self, role: str, uav_id: int = 0, uavs: int = 1) -> Child:
+    def wait_joined(self, child: Child, uavs: range) -> None:
+        """Until ``child`` says each of ``uavs`` joined (it dies or JOIN_WAIT_S pass: a
+        failure)."""
+        t_end = time.monotonic() + JOIN_WAIT_S
+        while any(self.uav_of.get(u) is not child for u in uavs):
+            if not child.alive() or time.monotonic() > t_end or not self.plant.alive():
+                self.failed = child if not child.alive() or self.plant.alive() else self.plant
+                missing = [u for u in uavs if self.uav_of.get(u) is not child]
+                raise RuntimeError(f"UAV {missing[0]}'s agent did not join")
+            time.sleep(0.02)
+
+    def spawn_agent(
+        self, role: str, uav_id: int = 0, uavs: int = 1, credentials_role: str | None = None
+    ) -> Child:
         def on_line(child: Child, line: str) -> None:
             # "UAV 2 (follower) joined run ...", "UAV 2 rejoined run ... as UAV 4, ..."
             if line.startswith("swarm agent: UAV "):
@@ -202,9 +279,12 @@ class Launcher:
                     self.uav_of[int(uav)] = child
 
         n = sum(c.name.startswith("agent") for c in self.children) + 1
-        extra = ["--id", str(uav_id)] if uav_id else []
+        # The leader asks for no id (it is UAV 1); --credentials takes uav-1's for it.
+        extra = ["--id", str(uav_id)] if uav_id and role != "leader" else []
         if uavs > 1:
             extra += ["--uavs", str(uavs)]
+        if credentials_role is not None:  # a group's: --credentials sets the first --id
+            extra += ["--credentials-role", credentials_role]
         return self.spawn(
             f"agent-{n}", swarm_cmd("agent", "--role", role, *extra, *self.agent_args), on_line
         )
@@ -339,6 +419,7 @@ def main(args: argparse.Namespace) -> int:
         rc = 130
     finally:
         launcher.stop_all()
+        launcher.remove_credentials()
     if launcher.failed is not None:
         c = launcher.failed
         print(
@@ -349,6 +430,8 @@ def main(args: argparse.Namespace) -> int:
         s = launcher.summary
         s["launcher_wall_time_s"] = time.perf_counter() - t0
         s["run_id"] = launcher.run_id
+        s["secure"] = launcher.secure
+        s["credential_setup_s"] = launcher.credential_setup_s
         print(format_table(summary_from_dict(s)))
         print(
             f"command misses {s.get('command_misses')}, departures {s.get('departures')}, "

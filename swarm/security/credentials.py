@@ -8,7 +8,9 @@ Layout of a credential directory ``DIR`` (``swarm credentials init DIR --uavs N`
     DIR/<role>/key.pem            the role's private key (0600)
     DIR/<role>/zenoh.json5        the role's Zenoh config (TLS, mTLS; the router's: the ACL)
 
-for role in router, plant, recorder, viewer, uav-1 .. uav-N. Keys are ECDSA P-256 (PKCS#8);
+for role in router, plant, recorder, viewer, uav-1 .. uav-N (``swarm up --uavs-per-agent M``
+issues group roles ``uavs-i-j`` instead, one per agent process: :func:`init_credentials`'s
+``groups``). Keys are ECDSA P-256 (PKCS#8);
 certificates are X.509 v3 made with the ``cryptography`` package. The router's certificate
 names localhost, 127.0.0.1, ::1, ``router`` (the compose service) and every ``--host``. The
 configs hold the absolute paths of the files as written: Zenoh reads a relative path from the
@@ -37,7 +39,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from swarm.security.policy import ROLES_FIXED, access_control, uav_role
+from swarm.security.policy import ROLES_FIXED, access_control, group_role, uav_role
 from swarm.security.roles import (
     DEFAULT_DAYS,
     EXIT_USAGE,
@@ -213,8 +215,15 @@ def _pem_cert(cert: x509.Certificate) -> bytes:
     return cert.public_bytes(serialization.Encoding.PEM)
 
 
-def zenoh_config(root: Path, role: str, run: str, uav_ids: list[int]) -> dict[str, Any]:
-    """The Zenoh config of ``role`` in the set at ``root`` (absolute paths inside)."""
+def zenoh_config(
+    root: Path,
+    role: str,
+    run: str,
+    uav_ids: list[int],
+    groups: dict[str, list[int]] | None = None,
+) -> dict[str, Any]:
+    """The Zenoh config of ``role`` in the set at ``root`` (absolute paths inside); the
+    router's admits ``uav_ids`` (a role each) and ``groups`` (role -> its UAV ids)."""
     d = root / role
     tls: dict[str, Any] = {"root_ca_certificate": str(root / "ca.pem"), "enable_mtls": True}
     conf: dict[str, Any] = {
@@ -230,7 +239,7 @@ def zenoh_config(root: Path, role: str, run: str, uav_ids: list[int]) -> dict[st
             listen_private_key=str(d / "key.pem"),
             verify_name_on_connect=True,
         )
-        conf["access_control"] = access_control(run, uav_ids)
+        conf["access_control"] = access_control(run, uav_ids, groups)
     else:
         # A client: every message crosses the router and its access control (a peer's direct
         # links to other peers would not).
@@ -251,6 +260,8 @@ def init_credentials(
     hosts: Sequence[str] = (),
     days: int = DEFAULT_DAYS,
     config_root: Path | None = None,
+    groups: Sequence[tuple[int, int]] = (),
+    uav_roles: bool = True,
 ) -> CredentialSet:
     """Write a new credential set to ``root`` (which must not exist or be empty).
 
@@ -269,6 +280,12 @@ def init_credentials(
     config_root : Path, optional
         The absolute path ``root`` has where the processes run (a container's mount point),
         used for the file paths in the configs; default ``root``.
+    groups : sequence of (int, int)
+        UAV ranges (first, last), 1 <= first <= last <= ``uavs``, each a group role
+        ``uavs-<first>-<last>`` for one process flying those UAVs (``swarm up
+        --uavs-per-agent``).
+    uav_roles : bool
+        Issue uav-1..uav-``uavs`` (False: only the groups' roles fly UAVs).
     """
     _check_uavs(uavs)
     _check_days(days)
@@ -290,8 +307,15 @@ def init_credentials(
     ca = _certificate("swarm CA", ca_key, ca_name, ca_key, days, ca=True)
     _write(root / "ca.pem", _pem_cert(ca), 0o644)
     _write(root / "ca-key.pem", _pem_key(ca_key), 0o600)
-    roles = roles_of(uavs)
-    uav_ids = list(range(1, uavs + 1))
+    group_ids: dict[str, list[int]] = {}
+    for first, last in groups:
+        if not 1 <= first <= last <= uavs:
+            raise CredentialError(
+                f"groups: got UAVs {first}..{last}; allowed 1 <= first <= last <= {uavs}"
+            )
+        group_ids[group_role(first, last)] = list(range(first, last + 1))
+    uav_ids = list(range(1, uavs + 1)) if uav_roles else []
+    roles = (*ROLES_FIXED, *(uav_role(u) for u in uav_ids), *group_ids)
     for role in roles:
         d = root / role
         d.mkdir(mode=0o700)
@@ -299,7 +323,7 @@ def init_credentials(
         cert = _certificate(role, key, ca_name, ca_key, days, dns=names if role == "router" else ())
         _write(d / "key.pem", _pem_key(key), 0o600)
         _write(d / "cert.pem", _pem_cert(cert), 0o644)
-        conf = zenoh_config(written_root, role, run, uav_ids)
+        conf = zenoh_config(written_root, role, run, uav_ids, group_ids)
         # JSON is JSON5: one file that zenohd, zenoh.Config.from_file and json.loads all read.
         _write(d / "zenoh.json5", (json.dumps(conf, indent=2) + "\n").encode(), 0o644)
     return CredentialSet(root, roles, run, tuple(names))

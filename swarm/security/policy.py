@@ -22,6 +22,9 @@ recorder,  subscribe ``swarm/R/**``                             put ``swarm/R/**
 viewer
 =========  ==================================================  ==================================
 
+A group role ``uavs-i-j`` (one agent process flying UAVs i..j, issued by ``swarm up
+--uavs-per-agent``) has uav-k's rights for each k in i..j at once.
+
 Every role may also subscribe to liveliness on ``alive/**`` and see every token, and is told
 of every subscriber and queryable of its run (declarations are metadata: without them a
 client's publisher does not know that anyone listens). Nothing else passes: no ``delete``, no
@@ -33,9 +36,10 @@ config holds.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Any, Final
 
-__all__ = ["ROLES_FIXED", "access_control", "uav_role"]
+__all__ = ["ROLES_FIXED", "access_control", "group_role", "uav_role"]
 
 ROLES_FIXED: Final = ("router", "plant", "recorder", "viewer")
 """The roles besides the UAVs (``uav-1`` .. ``uav-N``)."""
@@ -44,6 +48,12 @@ ROLES_FIXED: Final = ("router", "plant", "recorder", "viewer")
 def uav_role(uav_id: int) -> str:
     """The role (and certificate CN) of UAV ``uav_id``: ``uav-<id>``."""
     return f"uav-{uav_id}"
+
+
+def group_role(first: int, last: int) -> str:
+    """The role (and certificate CN) of one process flying UAVs ``first``..``last``:
+    ``uavs-<first>-<last>``."""
+    return f"uavs-{first}-{last}"
 
 
 def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) -> dict[str, Any]:
@@ -56,7 +66,26 @@ def _rule(rule_id: str, flow: str, messages: list[str], key_exprs: list[str]) ->
     }
 
 
-def access_control(run: str, uav_ids: list[int]) -> dict[str, Any]:
+_UAV_RULES: Final = ("put-in", "token-in", "sub-in", "put-out")
+
+
+def _uav_rules(p: str, role: str, uav_ids: list[int]) -> list[dict[str, Any]]:
+    """The rules of a role that flies ``uav_ids``: their keys, and no other UAV's."""
+    us = [f"{p}/uav/{uid}" for uid in uav_ids]
+    puts = [f"{u}/{leaf}" for u in us for leaf in ("command", "state", "trace")]
+    tokens = [f"{p}/alive/uav/{uid}" for uid in uav_ids]
+    measurements = [f"{u}/measurement" for u in us]
+    return [
+        _rule(f"{role}-put-in", "ingress", ["put"], [*puts, f"{p}/faults"]),
+        _rule(f"{role}-token-in", "ingress", ["liveliness_token"], tokens),
+        _rule(f"{role}-sub-in", "ingress", ["declare_subscriber"], measurements),
+        _rule(f"{role}-put-out", "egress", ["put"], measurements),
+    ]
+
+
+def access_control(
+    run: str, uav_ids: list[int], groups: Mapping[str, Sequence[int]] | None = None
+) -> dict[str, Any]:
     """The router's ``access_control`` section for run pattern ``run`` and these UAVs.
 
     Parameters
@@ -65,7 +94,12 @@ def access_control(run: str, uav_ids: list[int]) -> dict[str, Any]:
         A run id, or ``*`` for every run (already validated by the caller).
     uav_ids : list of int
         The UAV ids that get a role ``uav-<id>`` of their own.
+    groups : mapping of str to sequence of int, optional
+        Group roles (:func:`group_role`) and the UAV ids each flies: one agent process with
+        several UAVs (``swarm up --uavs-per-agent``) holds one certificate for all of them,
+        admitted to exactly their keys.
     """
+    groups = dict(groups or {})
     p = f"swarm/{run}"
     plant_q = [f"{p}/plant/join", f"{p}/plant/topology"]
     # What every role is told about: declarations and liveliness of its run.
@@ -135,32 +169,15 @@ def access_control(run: str, uav_ids: list[int]) -> dict[str, Any]:
     ]
     shared = [*(r["id"] for r in meta), "uav-sub-in", "uav-put-out", "uav-query-in"]
     shared.append("uav-reply-out")
-    for uid in uav_ids:
-        role = uav_role(uid)
-        u = f"{p}/uav/{uid}"
-        rules += [
-            _rule(
-                f"{role}-put-in",
-                "ingress",
-                ["put"],
-                [f"{u}/command", f"{u}/state", f"{u}/trace", f"{p}/faults"],
-            ),
-            _rule(f"{role}-token-in", "ingress", ["liveliness_token"], [f"{p}/alive/uav/{uid}"]),
-            _rule(f"{role}-sub-in", "ingress", ["declare_subscriber"], [f"{u}/measurement"]),
-            _rule(f"{role}-put-out", "egress", ["put"], [f"{u}/measurement"]),
-        ]
+    singles = [(uav_role(uid), [uid]) for uid in uav_ids]
+    for role, ids in [*singles, *((g, list(u)) for g, u in groups.items())]:
+        rules += _uav_rules(p, role, ids)
         subjects.append({"id": role, "cert_common_names": [role]})
         policies.append(
             {
                 "id": role,
                 "subjects": [role],
-                "rules": [
-                    *shared,
-                    f"{role}-put-in",
-                    f"{role}-token-in",
-                    f"{role}-sub-in",
-                    f"{role}-put-out",
-                ],
+                "rules": [*shared, *(f"{role}-{r}" for r in _UAV_RULES)],
             }
         )
     return {

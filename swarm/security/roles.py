@@ -33,6 +33,7 @@ __all__ = [
     "default_role",
     "role_config",
     "uav_id_of_role",
+    "uav_range_of_role",
     "write_role_config",
 ]
 
@@ -49,6 +50,7 @@ class CredentialError(ValueError):
 
 
 _UAV_ROLE_RE: Final = re.compile(r"uav-([1-9][0-9]*)")
+_GROUP_ROLE_RE: Final = re.compile(r"uavs-([1-9][0-9]*)-([1-9][0-9]*)")
 
 
 def default_role(command: str, uav_id: int = 0, agent_role: str = "follower") -> str:
@@ -77,6 +79,15 @@ def uav_id_of_role(role: str) -> int | None:
     """K for ``uav-K``, None for any other role."""
     m = _UAV_ROLE_RE.fullmatch(role)
     return int(m.group(1)) if m else None
+
+
+def uav_range_of_role(role: str) -> tuple[int, int] | None:
+    """(i, j) for the group role ``uavs-i-j`` (one process flying UAVs i..j), None for any
+    other role or an empty range."""
+    m = _GROUP_ROLE_RE.fullmatch(role)
+    if m is None or int(m.group(1)) > int(m.group(2)):
+        return None
+    return int(m.group(1)), int(m.group(2))
 
 
 _TLS_FILES: Final = {
@@ -139,7 +150,8 @@ def apply_credentials(args: argparse.Namespace, command: str) -> None:
     router), no listen endpoint of a client's own. An agent's ``--id`` is its role's UAV id.
 
     Raises CredentialError (one line) for a missing directory or role, a role that does not
-    fit the command, a plain tcp endpoint, or ``--uavs`` > 1 (one certificate is one UAV)."""
+    fit the command, a plain tcp endpoint, or ``--uavs`` > 1 with a UAV's role (one UAV's
+    certificate is one UAV; a group role ``uavs-i-j`` flies exactly ``--uavs`` j - i + 1)."""
     root = getattr(args, "credentials", None)
     if root is None:
         return
@@ -154,11 +166,29 @@ def apply_credentials(args: argparse.Namespace, command: str) -> None:
     role = getattr(args, "credentials_role", None) or default_role(
         command, getattr(args, "id", 0), getattr(args, "role", "follower")
     )
-    if command == "agent":
+    if command == "agent" and (span := uav_range_of_role(role)) is not None:
+        first, last = span
+        if int(getattr(args, "uavs", 1) or 1) != last - first + 1:
+            raise CredentialError(
+                f"--uavs: got {getattr(args, 'uavs', 1)}; --credentials-role {role} flies "
+                f"UAVs {first}..{last} (--uavs {last - first + 1})"
+            )
+        if args.id and args.id != first:
+            raise CredentialError(f"--id {args.id} does not match --credentials-role {role}")
+        if (args.role == "leader") != (first == 1):
+            raise CredentialError(
+                f"--credentials-role {role}: the leader is UAV 1 (a group from 1 is the "
+                "leader's), a follower group starts later"
+            )
+        # The first asks for its id; the rest ask first+1, ... (a leader's: the plant's next,
+        # 2, 3, ... when no other agent joins meanwhile, as under `swarm up`).
+        args.id = 0 if first == 1 else first
+    elif command == "agent":
         uid = uav_id_of_role(role)
         if uid is None:
             raise CredentialError(
-                f"--credentials-role: got {role!r}; an agent flies with a UAV's role, uav-K"
+                f"--credentials-role: got {role!r}; an agent flies with a UAV's role, uav-K "
+                "(or a group's, uavs-I-J)"
             )
         if int(getattr(args, "uavs", 1) or 1) > 1:
             raise CredentialError(

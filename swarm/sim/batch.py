@@ -89,6 +89,7 @@ def run_batch(
     solver: str | None = None,
     *,
     progress: Callable[[int, int], None] | None = None,
+    tick_progress: Callable[[int, int], None] | None = None,
 ) -> list[SimResult]:
     """Run every job; result i equals ``swarm.api.dispatch(sc, solver, list(rules),
     progress=False)`` of job i (up to the wall times).
@@ -102,6 +103,8 @@ def run_batch(
         The QP solver of every run (None: each scenario's ``solver.kind``).
     progress : callable (done, total) or None
         Called with the number of finished jobs as batches and serial runs end.
+    tick_progress : callable (tick, ticks) or None
+        Called after every tick of each batch (a progress bar for one large run).
 
     Returns
     -------
@@ -135,7 +138,7 @@ def run_batch(
     done = 0
     for key, idx in groups.items():
         runner = _run_plain if key[0] == "plain" else _run_drop_state
-        outs = runner([jobs[j][0] for j in idx], [prepared[j] for j in idx])
+        outs = runner([jobs[j][0] for j in idx], [prepared[j] for j in idx], tick_progress)
         for j, res in zip(idx, outs, strict=True):
             results[j] = res
         STATS.batched += len(idx)
@@ -343,7 +346,7 @@ class _Batch:
         return out
 
 
-def _run_plain(scs: list[cfg.Scenario], prep: list[tuple]) -> list[SimResult]:
+def _run_plain(scs: list[cfg.Scenario], prep: list[tuple], tick_progress=None) -> list[SimResult]:
     """swarm.sim.inprocess.run of every scenario, in lockstep."""
     bt = _Batch(scs, prep[0][0])
     N, K, D, U = bt.N, bt.K, bt.D, bt.U
@@ -376,6 +379,8 @@ def _run_plain(scs: list[cfg.Scenario], prep: list[tuple]) -> list[SimResult]:
             hist[k, rows, :3] = pose[rows]
             hist[k, rows, 3:] = cmds[rows]
         bt.plant(k, cmds)
+        if tick_progress is not None:
+            tick_progress(k + 1, K)
     return bt.results()
 
 
@@ -413,7 +418,9 @@ def _drop_decisions(sc: cfg.Scenario, rules: list[Rule], seed: int) -> tuple[np.
     return keep, entries
 
 
-def _run_drop_state(scs: list[cfg.Scenario], prep: list[tuple]) -> list[SimResult]:
+def _run_drop_state(
+    scs: list[cfg.Scenario], prep: list[tuple], tick_progress=None
+) -> list[SimResult]:
     """swarm.sim.faulted.run of every scenario (state drops only), in lockstep."""
     from swarm.sim.faulted import FaultReport
 
@@ -497,6 +504,8 @@ def _run_drop_state(scs: list[cfg.Scenario], prep: list[tuple]) -> list[SimResul
         if not ok.all():  # the plant would reject it: not modelled here
             raise RuntimeError("a command outside the envelope in a batched run")
         bt.plant(k, cmds)
+        if tick_progress is not None:
+            tick_progress(k + 1, K)
     faults = [
         FaultReport(
             injectors=ent,

@@ -36,6 +36,7 @@ from swarm.wire.keys import Topic
 from swarm.wire.proto import swarm_pb2 as pb
 
 __all__ = [
+    "MAX_PAYLOAD_BYTES",
     "MESSAGE_CLASSES",
     "NO_SAMPLES",
     "SCHEMA_VERSION",
@@ -173,6 +174,26 @@ _TOPIC_CLASSES: Final[dict[Topic, type[Message]]] = {
 }
 
 
+# The largest payload of a class on the wire [bytes], checked before anything is parsed (and by
+# swarm.wire.transport before a sample is copied out of Zenoh); a class not listed may be as large
+# as the link allows (swarm.wire.transport.DEFAULT_MAX_MESSAGE_BYTES: PlantState, Topology and
+# RunSummary grow with the chain, a NetworkTrace with the QP). Each is the largest real message
+# with room to spare (measured, docs/security.md#defence-in-depth-in-every-mode): a Command at horizon 100 (plan and
+# policy of 100 ticks, telemetry) is 15 KB; a Measurement, AgentState, Telemetry or JoinRequest
+# with a 64-character run id under 0.5 KB; a JoinReply or ScenarioInfo carries the scenario's
+# TOML (1.5 KB for the paper); FaultCounters lists the fault rules.
+MAX_PAYLOAD_BYTES: Final[dict[type[Message], int]] = {
+    Measurement: 4 << 10,
+    AgentState: 4 << 10,
+    Telemetry: 4 << 10,
+    JoinRequest: 4 << 10,
+    Command: 64 << 10,
+    JoinReply: 1 << 20,
+    ScenarioInfo: 1 << 20,
+    FaultCounters: 1 << 20,
+}
+
+
 def message_class(topic: Topic) -> type[Message] | None:
     """The message class published on `topic` (see swarm.wire.keys), or None for topics without a
     single published type: the join queryable (JoinRequest in, JoinReply out) and liveliness."""
@@ -204,8 +225,8 @@ class DecodeError(_MessageError):
     """A payload could not be decoded into a valid message.
 
     Attributes: `msg_name` (expected message class name, e.g. "Command"), `kind` (one of
-    "unparsable", "missing_header", "wrong_msg_type", "schema_version", "run_id",
-    "non_finite", "invalid_enum", "invalid_value") and `detail` (human-readable).
+    "too_large", "checksum", "unparsable", "missing_header", "wrong_msg_type", "schema_version",
+    "run_id", "non_finite", "invalid_enum", "invalid_value") and `detail` (human-readable).
     """
 
 
@@ -514,6 +535,10 @@ def decode(
         raise TypeError(f"{cls.__name__} is not a top-level swarm message")
     if not isinstance(payload, bytes | bytearray | memoryview):
         raise TypeError(f"payload must be bytes-like, not {type(payload).__name__}")
+    limit = MAX_PAYLOAD_BYTES.get(cls)
+    if limit is not None and len(payload) > limit:
+        detail = f"{len(payload)} bytes, at most {limit} allowed"
+        raise DecodeError(cls.__name__, "too_large", detail)
     data = _unseal(cls.__name__, bytes(payload))
     msg = cls()
     try:
