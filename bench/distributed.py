@@ -286,8 +286,10 @@ def main() -> int:
         "cpus": os.cpu_count(),
     }
     if not a.no_up:
-        up = timed(swarm("up", "paper", "--no-record"))
-        up_lat = timed(swarm("up", "paper", "--no-record", "--cpu-latency-us", "0"))
+        # The plain bus (peer links) the tables of docs/performance.md were measured on;
+        # bench/secure.py compares it with the secured one.
+        up = timed(swarm("up", "paper", "--insecure", "--no-record"))
+        up_lat = timed(swarm("up", "paper", "--insecure", "--no-record", "--cpu-latency-us", "0"))
         sim = timed(swarm("sim", "paper", "--no-record", "--quiet"))
         print(
             f"paper scenario: swarm up {up:.2f} s wall (incl. process start; "

@@ -40,7 +40,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def up(tmp: Path, record: bool, i: int) -> tuple[float, float]:
     js = tmp / f"up-{record}-{i}.json"
-    cmd = swarm("up", "paper", "--json", str(js), "--out", str(tmp / "rec"))
+    cmd = swarm("up", "paper", "--insecure", "--json", str(js), "--out", str(tmp / "rec"))
     if not record:
         cmd.append("--no-record")
     t = time.perf_counter()

@@ -89,7 +89,7 @@ def certify(P, q, G, h, lb, ub, L, bhat, Dn, s, rvar, rsgn, mu, R, n, m, z, x, y
 
 
 @njit(cache=True)
-def sweep(Dn, dn, s, mu, z, R, n, omega):
+def relax_sweep(Dn, dn, s, mu, z, R, n, omega):
     """One asynchronous over-relaxed sweep (§6b.3). Returns a proxy of the natural
     residual in original units (max over rows of |min(y_r, slack_r)| when visited)."""
     proxy = 0.0
@@ -236,7 +236,7 @@ def _dnn_network(fw, iw, n, m, tol, omega, max_iter, use_polish, polish_k, npass
     it = 0
     while it < max_iter:
         it += 1
-        proxy = sweep(Dn, dn, s, mu, z, R, n, omega)
+        proxy = relax_sweep(Dn, dn, s, mu, z, R, n, omega)
         finite = True
         for j in range(n):
             if not np.isfinite(z[j]):

@@ -178,7 +178,7 @@ _TOPIC_CLASSES: Final[dict[Topic, type[Message]]] = {
 # swarm.wire.transport before a sample is copied out of Zenoh); a class not listed may be as large
 # as the link allows (swarm.wire.transport.DEFAULT_MAX_MESSAGE_BYTES: PlantState, Topology and
 # RunSummary grow with the chain, a NetworkTrace with the QP). Each is the largest real message
-# with room to spare (measured, docs/security.md#defence-in-depth-in-every-mode): a Command at horizon 100 (plan and
+# with room to spare (measured; docs/security.md, "Sizes"): a Command at horizon 100 (plan and
 # policy of 100 ticks, telemetry) is 15 KB; a Measurement, AgentState, Telemetry or JoinRequest
 # with a 64-character run id under 0.5 KB; a JoinReply or ScenarioInfo carries the scenario's
 # TOML (1.5 KB for the paper); FaultCounters lists the fault rules.

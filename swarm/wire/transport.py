@@ -12,7 +12,7 @@ Choices, with the reasons measured in docs/design.md:
   its measurements right on their thread (one thread hand-off less per tick, measured);
 - the session is always closed (a session with callback subscribers that is not closed can
   hang the interpreter at exit);
-- sizes are bounded (docs/security.md#defence-in-depth-in-every-mode): Zenoh reassembles no message above
+- sizes are bounded (docs/security.md, "Sizes"): Zenoh reassembles no message above
   :data:`DEFAULT_MAX_MESSAGE_BYTES` (``transport/link/rx/max_message_size``, env
   ``SWARM_MAX_MESSAGE_BYTES``; it drops a larger one at the link, which stays up); a sample
   larger than its message class allows (``swarm.wire.messages.MAX_PAYLOAD_BYTES``) is dropped
@@ -54,7 +54,7 @@ MAX_MESSAGE_KEY = "transport/link/rx/max_message_size"
 MAX_MESSAGE_ENV = "SWARM_MAX_MESSAGE_BYTES"
 # The largest message a process reassembles. Zenoh's default is 1 GiB: three 100 MB payloads
 # on a command key grew the plant from 57 to 625 MB (with 16 MiB: +15 to +46 MB, with 8 MiB
-# +9 MB, measured). The largest real messages (docs/security.md#defence-in-depth-in-every-mode): a NetworkTrace of a
+# +9 MB, measured). The largest real messages (docs/security.md, "Sizes"): a NetworkTrace of a
 # paper QP that never converges, 20001 x 52 doubles = 8.32 MB (a converged one: 0.32 MB); a
 # RunSummary, PlantState or Topology of 10000 UAVs 0.69, 0.70 and 0.53 MB; a Command at the
 # largest horizon (100) 15 KB. A trace above the limit (horizons beyond the paper's that do not
