@@ -208,9 +208,9 @@ def simulate(
 
 
 # From this fleet size on, a plain run steps all its controllers in one compiled call per tick
-# (swarm.sim.batch, the same arithmetic: bit-identical trajectories); per-UAV Python then
-# dominates the step (docs/performance.md#large-fleets). Its step and solve times are then the
-# tick's mean per UAV, so smaller fleets keep the per-UAV timings of the serial loop.
+# (swarm.sim.batch, the same arithmetic: bit-identical trajectories), since per-UAV Python
+# dominates the step (docs/performance.md#sweeps-and-large-fleets). Its step and solve times
+# are then the tick's mean per UAV; smaller fleets keep the serial loop's per-UAV timings.
 BATCHED_FLEET = 64
 
 
