@@ -178,3 +178,23 @@ def test_bridge_kernel_matches_bridging_buffer() -> None:
             assert nahead[0] == len(up)
             if up:
                 np.testing.assert_array_equal(ahead[0, : len(up)], np.array(up))
+
+
+def test_a_large_plain_fleet_is_simulated_batched_and_equals_the_serial_loop() -> None:
+    # swarm.simulate (api.dispatch) steps a plain fleet of BATCHED_FLEET UAVs or more in the
+    # batched engine; the serial loop of swarm.sim.inprocess is the reference, bit for bit.
+    from swarm.api import BATCHED_FLEET
+    from swarm.sim import inprocess
+
+    sc = cfg.load("line-gust", [f"fleet.count={BATCHED_FLEET}", "scenario.duration_s=10"])
+    before = batch.STATS.batched
+    got = dispatch(sc, None, [], progress=False)
+    assert batch.STATS.batched - before == 1
+    want = inprocess.run(sc)
+    for name in ARRAYS:
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    _same_summary(got.summary(), want.summary())
+    small = cfg.load("line-gust", [f"fleet.count={BATCHED_FLEET - 1}", "scenario.duration_s=2"])
+    before = batch.STATS.batched
+    dispatch(small, None, [], progress=False)
+    assert batch.STATS.batched == before  # below the threshold: the serial loop
