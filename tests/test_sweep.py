@@ -95,7 +95,7 @@ def test_bad_grid_items_name_the_problem(item, match):
 
 
 def test_a_bad_grid_value_names_the_scenario_field():
-    with pytest.raises(ConfigError, match=r"fleet.count: got 0; allowed range \[1, 1000\]"):
+    with pytest.raises(ConfigError, match=r"fleet.count: got 0; allowed range \[1, 10000\]"):
         expand("paper", axes=parse_grid(["fleet.count=3,0"]))
     with pytest.raises(ConfigError, match=r"fleet\.cnt: unknown key"):
         expand("paper", axes=parse_grid(["fleet.cnt=3"]))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 import shutil
@@ -12,8 +13,20 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from transport_floor import run_floor, rust_agent
+
+def _load_bench(name: str):
+    """bench/<name>.py as a module, without putting bench/ on sys.path (where its
+    distributed.py would shadow Dask's `distributed` in every process spawned later)."""
+    path = Path(__file__).resolve().parents[1] / "bench" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses resolve their module by name
+    spec.loader.exec_module(module)
+    return module
+
+
+_floor = _load_bench("transport_floor")
+run_floor, rust_agent = _floor.run_floor, _floor.rust_agent
 
 pytestmark = pytest.mark.zenoh
 

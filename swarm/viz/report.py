@@ -246,7 +246,8 @@ def metrics_markdown(rec: Recording) -> str:
         "| iters p50 / p99 / max | solve p50 / p99 [us] | RMS / predecessor |",
         "|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    ratios = ["-", *(_fmt(r) for r in s.string_stability_ratios)]
+    # The leader has no predecessor; a recording with no UAV at all has no row.
+    ratios = ["-", *(_fmt(r) for r in s.string_stability_ratios)][: len(s.uavs)]
     for u, ratio in zip(s.uavs, ratios, strict=True):
         lines.append(
             f"| {u.id} | {_fmt(u.rms_error_m)} | {_fmt(u.rms_error_second_half_m)} "
