@@ -28,6 +28,16 @@ SESSION_MARKER = f"swarm-tests-{os.getpid()}-{time.time_ns()}"
 os.environ["SWARM_TEST_SESSION"] = SESSION_MARKER
 
 
+def _own_resource_tracker(d: Path, stat: str) -> bool:
+    """multiprocessing's resource tracker of this process (started by the spawn workers of a
+    sweep or a Dask cluster): it lives as long as this process does, and ends with it."""
+    parent = int(stat.rsplit(")", 1)[1].split()[1])
+    return (
+        parent == os.getpid()
+        and b"multiprocessing.resource_tracker" in (d / "cmdline").read_bytes()
+    )
+
+
 def marked_processes() -> list[int]:
     """Pids (other than this one) whose environment carries this session's marker."""
     needle = f"SWARM_TEST_SESSION={SESSION_MARKER}".encode()
@@ -38,8 +48,11 @@ def marked_processes() -> list[int]:
         try:
             if needle in (d / "environ").read_bytes().split(b"\0"):
                 stat = (d / "stat").read_text()
-                if ") Z" not in stat:  # zombies hold no resources and are reaped by init
-                    pids.append(int(d.name))
+                if ") Z" in stat:  # zombies hold no resources and are reaped by init
+                    continue
+                if _own_resource_tracker(d, stat):
+                    continue
+                pids.append(int(d.name))
         except OSError:
             continue
     return pids
