@@ -506,18 +506,8 @@ def _run_drop_state(
         bt.plant(k, cmds)
         if tick_progress is not None:
             tick_progress(k + 1, K)
-    faults = [
-        FaultReport(
-            injectors=ent,
-            malformed_dropped=0,
-            command_misses=0,
-            commands_rejected=0,
-            planned_commands=0,
-            policy_commands=0,
-            safe_commands=0,
-        )
-        for ent in entries
-    ]
+    # Every message but the dropped states arrives: no command is missed, held or rejected.
+    faults = [FaultReport(injectors=ent) for ent in entries]
     return bt.results(faults)
 
 
