@@ -69,6 +69,18 @@ def start(*args: str, prefix: tuple[str, ...] = (), **kw) -> subprocess.Popen:
     return proc
 
 
+def wait_all(procs, timeout_s: float) -> list[int | None]:
+    """Each process's exit code, waiting up to ``timeout_s`` for each (stopped after it)."""
+    codes = []
+    for p in procs:
+        try:
+            p.communicate(timeout=timeout_s)
+        except Exception:
+            stop(p)
+        codes.append(p.returncode)
+    return codes
+
+
 def stop(proc: subprocess.Popen, timeout_s: float = 5.0) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import start, stop
+from conftest import start, stop, wait_all
 
 from swarm import config, sim
 from swarm.wire import keys
@@ -34,17 +34,6 @@ def _agents(endpoint: str, run_id: str, n: int, *extra: str):
     ]
 
 
-def _wait_all(procs, timeout_s: float = 20.0) -> list[int]:
-    codes = []
-    for p in procs:
-        try:
-            p.communicate(timeout=timeout_s)
-        except Exception:
-            stop(p)
-        codes.append(p.returncode)
-    return codes
-
-
 def test_lockstep_reproduces_in_process_sim(router, tmp_path):
     traj = tmp_path / "traj.npz"
     plant = start(
@@ -52,7 +41,7 @@ def test_lockstep_reproduces_in_process_sim(router, tmp_path):
     )
     agents = _agents(router, "repro", 3)
     summary = _summary(plant, 120)
-    assert _wait_all(agents) == [0, 0, 0]
+    assert wait_all(agents, 20.0) == [0, 0, 0]
     ref = sim.run(config.load("paper"))
     got = np.load(traj)
     assert got["uav_ids"].tolist() == [1, 2, 3]
@@ -80,7 +69,7 @@ def test_several_uavs_per_agent_process_reproduce_sim(router, tmp_path):
         for role in ("leader", "follower")
     ]
     summary = _summary(plant, 120)
-    assert _wait_all(agents) == [0, 0]
+    assert wait_all(agents, 20.0) == [0, 0]
     assert sorted(summary["joins"]) == [1, 2, 3, 4, 5, 6]
     ref = sim.run(config.load("paper", ["fleet.count=6"]))
     got = np.load(traj)
@@ -149,7 +138,7 @@ def test_join_and_sigkill_mid_run_relinks(router):
         time.sleep(1.0)
         late = start("agent", "--role", "follower", "--connect", router, "--run-id", run_id)
         summary = _summary(plant, 60)
-    codes = _wait_all([a for a in agents if a is not victim] + [late])
+    codes = wait_all([a for a in agents if a is not victim] + [late], 20.0)
     assert codes == [0, 0, 0, 0], codes
     topos = [msg.decode(msg.Topology, p) for p in topologies]
     departed = [d for t in topos for d in t.departed]
@@ -205,7 +194,7 @@ def test_malformed_payloads_are_counted_and_dropped(router):
     finally:
         stop_flag.set()
         th.join()
-    assert _wait_all(agents) == [0, 0, 0]
+    assert wait_all(agents, 20.0) == [0, 0, 0]
     assert sent["n"] > 100
     dropped = summary["malformed_dropped"]
     assert dropped.get("Command", 0) > 0
@@ -270,7 +259,7 @@ def test_agents_rejoin_a_restarted_plant(router):
             stop(p)
         tails = [p.communicate()[1][-1500:] for p in (second, *agents)]
         pytest.fail("the second run did not end; plant and agents said:\n" + "\n--\n".join(tails))
-    codes = _wait_all(agents)
+    codes = wait_all(agents, 20.0)
     assert codes == [0, 0, 0], codes
     assert sorted(summary["joins"]) == [1, 2, 3] and summary["ticks"] == 400
     for u in summary["uavs"]:

@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import start, stop
+from conftest import start, stop, wait_all
 from swarm.agents import agent as agent_mod
 from swarm.agents.agent import Agent
 from swarm.plant.membership import CHAIN_FULL, RATE_LIMITED, Chain, JoinRefused, TokenBucket
@@ -418,17 +418,6 @@ def _agents(router: str, run_id: str, n: int = 3):
     return [start("agent", "--role", r, "--connect", router, "--run-id", run_id) for r in roles]
 
 
-def _codes(procs, timeout_s: float = 30.0) -> list[int | None]:
-    codes = []
-    for p in procs:
-        try:
-            p.communicate(timeout=timeout_s)
-        except Exception:
-            stop(p)
-        codes.append(p.returncode)
-    return codes
-
-
 def _join_query(bus: Bus, run_id: str, name: str, requested_id: int = 0):
     req = msg.new(msg.JoinRequest, run_id, 0, 1, requested_id=requested_id, agent_name=name,
                   pid=7, role=pb.ROLE_FOLLOWER)  # fmt: skip
@@ -484,7 +473,7 @@ def test_forged_traffic_is_dropped_and_the_run_is_swarm_sims(router, tmp_path):
     finally:
         stop_flag.set()
         th.join(10)
-    assert _codes(agents) == [0, 0, 0]
+    assert wait_all(agents, 30.0) == [0, 0, 0]
     assert sent["n"] > 7 * 100
     dropped = summary["commands_dropped"]
     assert dropped["key_header_mismatch"] > 100, dropped
@@ -533,7 +522,7 @@ def test_join_id_overflow_gets_an_error_reply_and_the_run_completes(router):
         (nxt,) = _join_query(bus, run_id, "next")
         assert edge.accepted and nxt.accepted and 2 <= nxt.uav_id <= 100_000
         summary = _summary(plant, 180)
-    assert _codes(agents) == [0, 0, 0]
+    assert wait_all(agents, 30.0) == [0, 0, 0]
     assert summary["ticks"] == 400 and summary["handler_errors"] == {}
     assert summary["joins_refused"] == {"refused": 1}
     assert {1, 2, 3, 100_000, nxt.uav_id} == set(summary["joins"])
@@ -565,7 +554,7 @@ def test_a_flood_of_joins_is_capped_and_rate_limited_and_the_run_completes(route
     fakes = sum(r.accepted for r in answers)
     agents = _agents(router, run_id)
     summary = _summary(plant, 240)
-    assert _codes(agents) == [0, 0, 0]
+    assert wait_all(agents, 30.0) == [0, 0, 0]
     assert fakes <= 3  # the fleet's count before the start
     refused = summary["joins_refused"]
     assert refused["rate_limited"] >= 250, refused
