@@ -325,6 +325,16 @@ def _same(rec, base) -> bool:
     )
 
 
+def _peak_rss_kib() -> int:
+    """This process's own peak RSS [KiB]: VmHWM, not ru_maxrss. Linux carries the parent's
+    high-water mark across fork and exec into ru_maxrss, so a worker started by a large pytest
+    process would report the parent's peak (717 MB after a full run) as its own."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1])
+    raise AssertionError("no VmHWM in /proc/self/status")
+
+
 def fuzz(base_path: Path, work: Path, n: int, seed: int) -> dict:
     """The fuzz loop (run in a worker process: its peak RSS is measured)."""
     from swarm.recording.arrays import RecordingError, load_recording
@@ -383,7 +393,7 @@ def fuzz(base_path: Path, work: Path, n: int, seed: int) -> dict:
         "failures": failures[:20],
         "n_failures": len(failures),
         "samples": {k: v[:2] for k, v in samples.items()},
-        "peak_rss_mb": usage.ru_maxrss / 1024,
+        "peak_rss_mb": _peak_rss_kib() / 1024,
         "cpu_s_per_kind": {k: round(v, 2) for k, v in seconds.items()},
         "cpu_s": usage.ru_utime + usage.ru_stime,
     }
