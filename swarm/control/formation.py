@@ -11,6 +11,7 @@ reference moves on from tick 0 and does not step at k = D.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -172,7 +173,7 @@ def applied_speeds(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, fl
     """(v, omega) of the unicycle arc from pose ``a`` to pose ``b`` in ``dt_s`` (eq 1 inverted)."""
     dth = float(wrap_angle(b[2] - a[2]))
     chord = float(np.hypot(b[0] - a[0], b[1] - a[1]))
-    arc = chord if abs(dth) < 1e-9 else chord * dth / (2.0 * np.sin(dth / 2.0))
+    arc = chord if abs(dth) < 1e-9 else chord * dth / (2.0 * math.sin(dth / 2.0))
     return arc / dt_s, dth / dt_s
 
 
@@ -182,8 +183,10 @@ def hermite_pose(a: np.ndarray, b: np.ndarray, span_s: float, f: float) -> np.nd
     arc's), heading along the curve. One unicycle arc cannot match both end headings when the
     predecessor manoeuvred in between (1.6 m off over a 1.5 s gap, measured)."""
     v, _ = applied_speeds(a, b, span_s)
-    m0 = v * span_s * np.array([np.cos(a[2]), np.sin(a[2])])
-    m1 = v * span_s * np.array([np.cos(b[2]), np.sin(b[2])])
+    # math's (the C library's) trigonometry, as the compiled batch bridge (swarm.control.kernels)
+    # calls: numpy's own SIMD sin/cos may differ by an ulp, and a batched run must equal this.
+    m0 = v * span_s * np.array([math.cos(a[2]), math.sin(a[2])])
+    m1 = v * span_s * np.array([math.cos(b[2]), math.sin(b[2])])
     p0, p1 = np.asarray(a[:2], dtype=float), np.asarray(b[:2], dtype=float)
     f2, f3 = f * f, f * f * f
     pos = (2 * f3 - 3 * f2 + 1) * p0 + (f3 - 2 * f2 + f) * m0 + (-2 * f3 + 3 * f2) * p1
@@ -192,7 +195,7 @@ def hermite_pose(a: np.ndarray, b: np.ndarray, span_s: float, f: float) -> np.nd
     if np.hypot(*tangent) < 1e-9:  # standing still: interpolate the heading
         theta = a[2] + f * wrap_angle(b[2] - a[2])
     else:
-        theta = np.arctan2(tangent[1], tangent[0])
+        theta = math.atan2(tangent[1], tangent[0])
     return np.array([pos[0], pos[1], wrap_angle(theta)])
 
 

@@ -41,20 +41,38 @@ def augmented_model(v_r, omega_r, dt_s):
 
 
 @njit(cache=True)
+def impulse_response(v_r, omega_r, dt_s, n_p, phi, m_blocks):
+    """Fill phi (3 Np, 5) with C A^(i+1) and m_blocks (Np, 3, 2) with C A^i B of the augmented
+    model (eq 9): Theta's blocks (eq 12). Loops, not ``@``: 5 x 5 products (and a call each)."""
+    at, bt = augmented_model(v_r, omega_r, dt_s)
+    a_pow = np.eye(N_AUG)
+    nxt = np.empty((N_AUG, N_AUG))
+    for i in range(n_p):
+        for r in range(N_STATE):
+            for c in range(N_INPUT):
+                acc = 0.0
+                for k in range(N_AUG):
+                    acc += a_pow[r, k] * bt[k, c]
+                m_blocks[i, r, c] = acc
+        for r in range(N_AUG):
+            for c in range(N_AUG):
+                acc = 0.0
+                for k in range(N_AUG):
+                    acc += a_pow[r, k] * at[k, c]
+                nxt[r, c] = acc
+        a_pow[:, :] = nxt
+        phi[N_STATE * i : N_STATE * (i + 1), :] = a_pow[:3, :]
+
+
+@njit(cache=True)
 def prediction_matrices(v_r, omega_r, dt_s, n_p, n_c):
     """Eq 12 (maths §4): Phi (3 Np, 5) and Theta (3 Np, 2 Nc).
 
     Y = Phi x_tilde + Theta dU predicts e(k+1..k+Np); beyond Nc the input is held.
     """
-    at, bt = augmented_model(v_r, omega_r, dt_s)
     phi = np.zeros((N_STATE * n_p, N_AUG))
-    # m_blocks[i] = C A^i B (3, 2): the impulse response of the augmented model.
     m_blocks = np.zeros((n_p, N_STATE, N_INPUT))
-    a_pow = np.eye(N_AUG)
-    for i in range(n_p):
-        m_blocks[i] = (a_pow @ bt)[:3, :]
-        a_pow = a_pow @ at
-        phi[N_STATE * i : N_STATE * (i + 1), :] = a_pow[:3, :]
+    impulse_response(v_r, omega_r, dt_s, n_p, phi, m_blocks)
     theta = np.zeros((N_STATE * n_p, N_INPUT * n_c))
     for j in range(n_p):
         for col in range(min(j + 1, n_c)):
@@ -62,6 +80,30 @@ def prediction_matrices(v_r, omega_r, dt_s, n_p, n_c):
                 j - col
             ]
     return phi, theta
+
+
+@njit(cache=True)
+def hessian_gradient(m_blocks, q_w, free, n_c, hess, grad):
+    """hess = Theta' Qbar Theta (2 Nc, 2 Nc) and grad = Theta' Qbar free (2 Nc,) from Theta's
+    blocks (Theta[j, c] = m_blocks[j - c] for j >= c, eq 12; Qbar = diag(q_w) per step, eq 15):
+    only the nonzero blocks are summed, about a quarter of the dense product's work."""
+    n_p = m_blocks.shape[0]
+    for a in range(n_c):
+        for ia in range(N_INPUT):
+            g = 0.0
+            for j in range(a, n_p):
+                for r in range(N_STATE):
+                    g += m_blocks[j - a, r, ia] * q_w[r] * free[N_STATE * j + r]
+            grad[N_INPUT * a + ia] = g
+        for c in range(a, n_c):
+            for ia in range(N_INPUT):
+                for ic in range(N_INPUT):
+                    acc = 0.0
+                    for j in range(c, n_p):  # max(a, c) = c
+                        for r in range(N_STATE):
+                            acc += m_blocks[j - a, r, ia] * q_w[r] * m_blocks[j - c, r, ic]
+                    hess[N_INPUT * a + ia, N_INPUT * c + ic] = acc
+                    hess[N_INPUT * c + ic, N_INPUT * a + ia] = acc
 
 
 @njit(export="void(f8, f8, f8, i8, i8, " + "f8[:], " * 9 + "f8[:, :], f8[:], f8[:])")
@@ -73,17 +115,17 @@ def fill_qp(
     e : (3,) [m, m, rad] tracking error; u_prev : (2,) u(k-1); q_w (3,), r_w (2,), rho (2,)
     diagonal weights; u_min/u_max/du_min/du_max : (2,) bounds of u and du.
     """
-    phi, theta = prediction_matrices(v_r, omega_r, dt_s, n_p, n_c)
+    phi = np.empty((N_STATE * n_p, N_AUG))
+    m_blocks = np.empty((n_p, N_STATE, N_INPUT))
+    impulse_response(v_r, omega_r, dt_s, n_p, phi, m_blocks)
     nu = N_INPUT * n_c
-    xt = np.empty(N_AUG)
-    xt[:3] = e
-    xt[3:] = u_prev
-    free = phi @ xt  # (3 Np,) free response Phi x_tilde
-    qtheta = theta.copy()
+    free = np.empty(N_STATE * n_p)  # the free response Phi x_tilde, x_tilde = [e; u(k-1)]
     for r in range(N_STATE * n_p):
-        qtheta[r, :] *= q_w[r % N_STATE]
-    hess = theta.T @ qtheta
-    grad = qtheta.T @ free
+        free[r] = (phi[r, 0] * e[0] + phi[r, 1] * e[1] + phi[r, 2] * e[2]
+                   + phi[r, 3] * u_prev[0] + phi[r, 4] * u_prev[1])  # fmt: skip
+    hess = np.empty((nu, nu))
+    grad = np.empty(nu)
+    hessian_gradient(m_blocks, q_w, free, n_c, hess, grad)
     w[:, :] = 0.0
     w[:nu, :nu] = hess
     for i in range(nu):
@@ -170,8 +212,13 @@ def policy_rollout_nb(steps, e, u, u_c, u_d, d_hat, v_r, w_r, refs, dt_s, e_out,
     k+1 .. (the MPC's own model: the estimated disturbance included)."""
     a_bar, b_bar = discrete_error_model(v_r, w_r, dt_s)
     e, u, u_c = e.copy(), u.copy(), u_c.copy()
+    e_next = np.empty(3)
     for j in range(refs.shape[0]):
-        e = a_bar @ e + b_bar @ (u_c + d_hat)
+        for r in range(3):  # e = A_bar e + B_bar (u_c + d_hat), as loops (see impulse_response)
+            e_next[r] = (a_bar[r, 0] * e[0] + a_bar[r, 1] * e[1] + a_bar[r, 2] * e[2]
+                         + b_bar[r, 0] * (u_c[0] + d_hat[0])
+                         + b_bar[r, 1] * (u_c[1] + d_hat[1]))  # fmt: skip
+        e[:] = e_next
         a_bar, b_bar = discrete_error_model(refs[j, 3], refs[j, 4], dt_s)
         u = u + steps[j + 1]
         u_c = u + u_d

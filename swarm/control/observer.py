@@ -96,14 +96,26 @@ class DisturbanceObserver:
 @njit(export="f8[::1](f8[:], f8[:, :], f8[:], f8[:])")
 def estimate_nb(z, gain, e, d_hat_max):
     """Eq 27: d_hat = clip(z + L e, -d_hat_max, d_hat_max). z (2,), L (2, 3), e (3,)."""
-    return np.minimum(np.maximum(z + gain @ e, -d_hat_max), d_hat_max)  # NaN stays NaN
+    out = np.empty(2)
+    for i in range(2):  # loops, not ``@``: a BLAS call costs more than these six products
+        d = z[i] + gain[i, 0] * e[0] + gain[i, 1] * e[1] + gain[i, 2] * e[2]
+        out[i] = min(max(d, -d_hat_max[i]), d_hat_max[i]) if d == d else d  # NaN stays NaN
+    return out
 
 
 @njit(export="f8[::1](f8[:, :], f8[:, :], f8[:], f8[:], f8[:], f8, f8, f8)")
 def advance_nb(i_minus_lbd, gain, d_hat, e, u_c, v_r, omega_r, dt_s):
     """Eq 28: z(k+1) = (I - L B_bar) d_hat - L (A_bar e + B_bar u_c)."""
     a_bar, b_bar = discrete_error_model(v_r, omega_r, dt_s)
-    return i_minus_lbd @ d_hat - gain @ (a_bar @ e + b_bar @ u_c)
+    pred = np.empty(3)  # A_bar e + B_bar u_c
+    for r in range(3):
+        pred[r] = (a_bar[r, 0] * e[0] + a_bar[r, 1] * e[1] + a_bar[r, 2] * e[2]
+                   + b_bar[r, 0] * u_c[0] + b_bar[r, 1] * u_c[1])  # fmt: skip
+    out = np.empty(2)
+    for i in range(2):
+        lp = gain[i, 0] * pred[0] + gain[i, 1] * pred[1] + gain[i, 2] * pred[2]
+        out[i] = i_minus_lbd[i, 0] * d_hat[0] + i_minus_lbd[i, 1] * d_hat[1] - lp
+    return out
 
 
 def compensation(d_hat: np.ndarray) -> np.ndarray:

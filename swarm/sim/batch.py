@@ -270,28 +270,27 @@ class _Batch:
         t0 = k * dt
         U = self.U
         d = np.empty((U, 2))
-        staged_d: dict[int, np.ndarray] = {}  # run -> (2 sub, N, 2)
+        staged = []  # (runs, (2 sub, N, 2) disturbances at the RK4 stages) per time-varying group
         ids = np.arange(1, N + 1)
         for runs in self.dist_groups.values():
             dist = self.worlds[runs[0]].disturbance
             dr = dist.sample(t0, ids)  # a random model's group is one run (its streams)
-            for r in runs:
-                d[r * N : (r + 1) * N] = dr
+            d.reshape(self.B, N, 2)[runs] = dr
             if dist.time_varying:
                 t = t0 + np.arange(1, 2 * sub + 1) * (0.5 * dt / sub)
-                ds = dist.at_times(t, ids)
-                for r in runs:
-                    staged_d[r] = ds
+                staged.append((runs, dist.at_times(t, ids)))
         v, w = apply_limits(cmds[:, 0] + d[:, 0], cmds[:, 1] + d[:, 1], self.v_min, self.v_max,
                             self.w_max)  # fmt: skip
         self.cmd[k] = cmds
         self.d[k] = d
         self.applied[k] = np.column_stack([v, w])
         plain = np.ones(self.B, dtype=bool)
-        if staged_d:
-            runs = np.array(sorted(staged_d))
-            ds = np.stack([staged_d[r] for r in runs.tolist()], axis=1)  # (2 sub, R, N, 2)
-            ds = ds.reshape(2 * sub, len(runs) * N, 2)
+        if staged:
+            runs = np.concatenate([np.asarray(r) for r, _ in staged])
+            # (2 sub, R, N, 2): each group's stages repeated over its runs (no per-run copy)
+            ds = np.concatenate(
+                [np.broadcast_to(x[:, None], (2 * sub, len(r), N, 2)) for r, x in staged], axis=1
+            ).reshape(2 * sub, len(runs) * N, 2)  # rows in `runs` order: RK4 is per row
             rows = (runs[:, None] * N + np.arange(N)).ravel()
             c = cmds[rows]
             vst, wst = apply_limits(c[None, :, 0] + ds[:, :, 0], c[None, :, 1] + ds[:, :, 1],
