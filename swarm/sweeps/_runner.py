@@ -109,7 +109,7 @@ def run_chunk(jobs: Sequence[Job], solver: str | None, record_dir: str | None) -
     return out
 
 
-def chunks(jobs: Sequence[Job], slots: int, max_size: int = 64) -> list[list[Job]]:
+def chunks(jobs: Sequence[Job], slots: int, max_size: int = 256) -> list[list[Job]]:
     """About four chunks per worker slot (an even finish; the batched engine runs a chunk's
     runs of one structure in lockstep, so larger is faster), at most ``max_size`` jobs."""
     if not jobs:
