@@ -1,5 +1,5 @@
 """Batched runs (swarm.sim.batch.run_batch) against the serial path (swarm.api.dispatch): every
-per-tick array of SimResult to 1e-9, the summaries (wall times aside) and fault reports
+per-tick array of SimResult bit for bit, the summaries (wall times aside) and fault reports
 equal; the batched bridging buffer against BridgingBuffer itself; the fallbacks."""
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ def _scenario(seed: int, *extra: str, ticks: int = 160) -> cfg.Scenario:
 
 def _same_summary(a, b, path: str = "summary") -> None:
     """Equal summaries: wall-clock fields aside (a batched run reports its share of the
-    batch's), integers and strings exactly, floats to 1e-9 (the bridged references of a
-    faulted run may differ by an ulp: numba's libm against numpy's scalar trigonometry)."""
+    batch's), everything else exactly: both bridges of a faulted run call the C library's
+    trigonometry (docs/design.md#batched-runs)."""
     if isinstance(a, dict):
         assert isinstance(b, dict) and set(a) == set(b), path
         for k in a:
@@ -41,7 +41,7 @@ def _same_summary(a, b, path: str = "summary") -> None:
         for i, (x, y) in enumerate(zip(a, b, strict=True)):
             _same_summary(x, y, f"{path}[{i}]")
     elif isinstance(a, float) and not isinstance(b, bool):
-        assert a == pytest.approx(b, rel=1e-9, abs=1e-9, nan_ok=True), path
+        assert a == b or (a != a and b != b), path  # NaN equals NaN
     else:
         assert a == b, path
 
@@ -50,11 +50,11 @@ def _assert_same(got, want) -> None:
     for name in ARRAYS:
         a, b = getattr(got, name), getattr(want, name)
         assert a.shape == b.shape, name
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9, err_msg=name)
+        np.testing.assert_array_equal(a, b, err_msg=name)
     assert got.solver == want.solver and got.uav_ids == want.uav_ids
     assert (got.trace is None) == (want.trace is None)
     if want.trace is not None:
-        np.testing.assert_allclose(got.trace, want.trace, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(got.trace, want.trace)
     _same_summary(got.summary(), want.summary())
     if want.faults is not None:
         assert got.faults.to_dict() == want.faults.to_dict()
@@ -172,7 +172,7 @@ def test_bridge_kernel_matches_bridging_buffer() -> None:
             br = buf.reference(k)
             assert bool(has[0]) == (br is not None)
             if br is not None:
-                np.testing.assert_allclose(ref[0], br.ref, rtol=0, atol=1e-9)
+                np.testing.assert_array_equal(ref[0], br.ref)
                 assert stale[0] == br.predicted_ticks
             up = buf.upcoming(k, n_up)
             assert nahead[0] == len(up)

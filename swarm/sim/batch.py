@@ -1,7 +1,7 @@
 """Many runs in lockstep (:func:`run_batch`): the controllers of every UAV of every run of a
 batch advance in one compiled call per tick (:class:`swarm.control.batch.BatchControllers`),
 the plants in a few numpy operations; each result equals the run's serial one
-(:func:`swarm.api.dispatch`), tested to 1e-9 on every array but the wall times.
+(:func:`swarm.api.dispatch`), tested bit for bit on every array but the wall times.
 
 Jobs with the same structure (fleet count, ticks, sample time, time gap, horizons, solver,
 plant sub-steps, fault mode) form one batch. Two modes run batched:
