@@ -198,3 +198,18 @@ def test_a_large_plain_fleet_is_simulated_batched_and_equals_the_serial_loop() -
     before = batch.STATS.batched
     dispatch(small, None, [], progress=False)
     assert batch.STATS.batched == before  # below the threshold: the serial loop
+
+
+@pytest.mark.faults
+def test_without_traces_only_the_trace_is_missing() -> None:
+    # A sweep keeps summaries only: run_batch(traces=False) skips the leader's network trace
+    # and changes nothing else.
+    jobs = [(_scenario(s, ticks=40), parse_rules(["drop:state:p=0.2"])) for s in (20, 21)]
+    jobs += [(_scenario(22, ticks=40), [])]
+    full = batch.run_batch(jobs)
+    bare = batch.run_batch(jobs, traces=False)
+    for f, b in zip(full, bare, strict=True):
+        assert f.trace is not None and b.trace is None
+        for name in ARRAYS:
+            np.testing.assert_array_equal(getattr(b, name), getattr(f, name), err_msg=name)
+        _same_summary(b.summary(), f.summary())

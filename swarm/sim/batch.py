@@ -90,6 +90,7 @@ def run_batch(
     *,
     progress: Callable[[int, int], None] | None = None,
     tick_progress: Callable[[int, int], None] | None = None,
+    traces: bool = True,
 ) -> list[SimResult]:
     """Run every job; result i equals ``swarm.api.dispatch(sc, solver, list(rules),
     progress=False)`` of job i (up to the wall times).
@@ -105,6 +106,10 @@ def run_batch(
         Called with the number of finished jobs as batches and serial runs end.
     tick_progress : callable (tick, ticks) or None
         Called after every tick of each batch (a progress bar for one large run).
+    traces : bool
+        Whether batched runs keep the leader's network trace (``SimResult.trace``, the
+        network's state trajectory at ``solver.trace_tick``, Fig 9): a sweep that keeps only
+        summaries skips it (about 7 % of a faulted batch's time). Serial runs always keep it.
 
     Returns
     -------
@@ -138,7 +143,8 @@ def run_batch(
     done = 0
     for key, idx in groups.items():
         runner = _run_plain if key[0] == "plain" else _run_drop_state
-        outs = runner([jobs[j][0] for j in idx], [prepared[j] for j in idx], tick_progress)
+        outs = runner([jobs[j][0] for j in idx], [prepared[j] for j in idx], tick_progress,
+                      traces)  # fmt: skip
         for j, res in zip(idx, outs, strict=True):
             results[j] = res
         STATS.batched += len(idx)
@@ -168,9 +174,9 @@ class _Batch:
     """The arrays shared by both modes: controllers, plants, per-tick logs, for B runs of N
     UAVs (row b = run r * N + chain index i)."""
 
-    def __init__(self, scs: list[cfg.Scenario], kind: str) -> None:
+    def __init__(self, scs: list[cfg.Scenario], kind: str, traces: bool = True) -> None:
         sc0 = scs[0]
-        self.scs, self.kind = scs, kind
+        self.scs, self.kind, self.keep_traces = scs, kind, traces
         self.B, self.N, self.K = len(scs), sc0.fleet.count, sc0.ticks
         self.dt, self.D = sc0.scenario.dt_s, sc0.formation.time_gap_ticks
         self.sub = sc0.plant.rk4_substeps
@@ -245,8 +251,7 @@ class _Batch:
         self.status[k, rows] = c.status[rows]
         self.iters[k, rows] = c.iters[rows]
         self.resid[k, rows] = c.resid[rows]
-        tt = self.scs[0].solver.trace_tick
-        if k == tt:
+        if self.keep_traces and k == self.scs[0].solver.trace_tick:
             self._traces(rows)
 
     def _traces(self, rows: np.ndarray) -> None:
@@ -345,9 +350,11 @@ class _Batch:
         return out
 
 
-def _run_plain(scs: list[cfg.Scenario], prep: list[tuple], tick_progress=None) -> list[SimResult]:
+def _run_plain(
+    scs: list[cfg.Scenario], prep: list[tuple], tick_progress=None, traces: bool = True
+) -> list[SimResult]:
     """swarm.sim.inprocess.run of every scenario, in lockstep."""
-    bt = _Batch(scs, prep[0][0])
+    bt = _Batch(scs, prep[0][0], traces)
     N, K, D, U = bt.N, bt.K, bt.D, bt.U
     hist = np.zeros((K, U, 5))  # what each UAV broadcast at tick k: pose, v, omega
     leader = np.flatnonzero(bt.chain == 0)
@@ -418,12 +425,12 @@ def _drop_decisions(sc: cfg.Scenario, rules: list[Rule], seed: int) -> tuple[np.
 
 
 def _run_drop_state(
-    scs: list[cfg.Scenario], prep: list[tuple], tick_progress=None
+    scs: list[cfg.Scenario], prep: list[tuple], tick_progress=None, traces: bool = True
 ) -> list[SimResult]:
     """swarm.sim.faulted.run of every scenario (state drops only), in lockstep."""
     from swarm.sim.faulted import FaultReport
 
-    bt = _Batch(scs, prep[0][0])
+    bt = _Batch(scs, prep[0][0], traces)
     N, K, D, U, dt, n_up = bt.N, bt.K, bt.D, bt.U, bt.dt, bt.n_up
     keep = np.zeros((K, U), dtype=bool)
     entries = []

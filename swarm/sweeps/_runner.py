@@ -29,7 +29,7 @@ CONNECT_TIMEOUT_S = 30.0
 _ADDRESS = re.compile(r"(tcp|tls|ws|wss|inproc|ucx)://\S+")
 
 
-def _run_each(jobs, solver=None, *, progress=None):
+def _run_each(jobs, solver=None, *, progress=None, traces=True):
     """One run per job, as :func:`swarm.api.dispatch` does (faulted with rules)."""
     from swarm.sim import faulted, inprocess
 
@@ -43,9 +43,9 @@ def _run_each(jobs, solver=None, *, progress=None):
 
 
 def engine() -> Callable[..., list]:
-    """``run_batch(jobs, solver, *, progress)``: :func:`swarm.sim.batch.run_batch` when it is
-    installed, else one :func:`swarm.sim.inprocess.run` / :func:`swarm.sim.faulted.run`
-    per job (the same results, one after the other)."""
+    """``run_batch(jobs, solver, *, progress, traces)``: :func:`swarm.sim.batch.run_batch`
+    when it is installed, else one :func:`swarm.sim.inprocess.run` /
+    :func:`swarm.sim.faulted.run` per job (the same results, one after the other)."""
     try:
         from swarm.sim.batch import run_batch
     except ModuleNotFoundError as exc:
@@ -87,7 +87,10 @@ def run_chunk(jobs: Sequence[Job], solver: str | None, record_dir: str | None) -
     run_batch = engine()
     with _quiet():
         try:
-            results: list | None = run_batch([(j.scenario, j.rules) for j in jobs], solver)
+            # The network traces only go to recordings: a summary does not read them.
+            results: list | None = run_batch(
+                [(j.scenario, j.rules) for j in jobs], solver, traces=record_dir is not None
+            )
         except Exception:  # one bad run must not cost the chunk: each on its own below
             results = None
         out: list[Outcome] = []
