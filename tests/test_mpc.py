@@ -2,6 +2,7 @@ import math
 
 import daqp
 import numpy as np
+import pytest
 
 from swarm.control.mpc import (
     MpcProblem,
@@ -168,3 +169,25 @@ def test_first_move_gain_matches_finite_differences_of_the_exact_qp():
             [(first_move(x0 + h * d) - first_move(x0 - h * d)) / (2 * h) for d in np.eye(5)]
         )
         assert np.allclose(fd, first_move_gain(w, v_r, w_r), atol=1e-6)
+
+
+@pytest.mark.parametrize(("n_p", "n_c"), [(5, 5), (8, 3), (3, 5), (10, 10), (1, 1)])
+def test_block_sums_equal_the_dense_products(n_p: int, n_c: int) -> None:
+    # fill_qp sums Theta' Qbar Theta and Theta' Qbar free over Theta's nonzero blocks only; the
+    # dense products of Theta (checked against a roll-out above) must give the same numbers,
+    # including Nc > Np (columns of Theta that are zero) and Nc < Np (the input held).
+    from swarm.control.mpc import hessian_gradient, impulse_response
+
+    rng = np.random.default_rng(n_p * 10 + n_c)
+    v_r, w_r, q_w = 14.0, 0.07, np.array([5.0, 2.0, 7.0])
+    phi, theta = prediction_matrices(v_r, w_r, 0.5, n_p, n_c)
+    phi2, blocks = np.empty((3 * n_p, 5)), np.empty((n_p, 3, 2))
+    impulse_response(v_r, w_r, 0.5, n_p, phi2, blocks)
+    np.testing.assert_array_equal(phi2, phi)
+    free = rng.standard_normal(3 * n_p)
+    qbar = np.diag(np.tile(q_w, n_p))
+    hess, grad = np.empty((2 * n_c, 2 * n_c)), np.empty(2 * n_c)
+    hessian_gradient(blocks, q_w, free, n_c, hess, grad)
+    np.testing.assert_allclose(hess, theta.T @ qbar @ theta, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(grad, theta.T @ qbar @ free, rtol=1e-13, atol=1e-13)
+    assert np.array_equal(hess, hess.T)
