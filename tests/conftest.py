@@ -69,6 +69,14 @@ def start(*args: str, prefix: tuple[str, ...] = (), **kw) -> subprocess.Popen:
     return proc
 
 
+def proc_status_kib(pid: int, field: str = "VmRSS") -> int:
+    """A memory field of a process's /proc/<pid>/status [KiB] (VmRSS now, VmHWM its peak)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith(f"{field}:"):
+            return int(line.split()[1])
+    raise AssertionError(f"no {field} for {pid}")
+
+
 def wait_all(procs, timeout_s: float) -> list[int | None]:
     """Each process's exit code, waiting up to ``timeout_s`` for each (stopped after it)."""
     codes = []

@@ -11,7 +11,7 @@ import threading
 import time
 
 import pytest
-from conftest import free_port, start, stop
+from conftest import free_port, proc_status_kib, start, stop
 
 from swarm.wire import keys
 from swarm.wire import messages as msg
@@ -221,11 +221,7 @@ def test_oversized_samples_are_dropped_before_the_copy_and_not_sent_above_the_li
 
 
 def _rss_mb(pid: int) -> float:
-    with open(f"/proc/{pid}/status") as f:
-        for line in f:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024
-    raise AssertionError(f"no VmRSS for {pid}")
+    return proc_status_kib(pid) / 1024
 
 
 class _Peak:

@@ -10,23 +10,14 @@ from __future__ import annotations
 
 import json
 import threading
-from pathlib import Path
 
 import pytest
-from conftest import start, stop
+from conftest import proc_status_kib, start, stop
 
 pytestmark = [pytest.mark.zenoh, pytest.mark.slow, pytest.mark.security]
 
 DURATION_S = 20_000  # 40,000 ticks of 0.5 s
 GROWTH_MAX_KB = 10 * 1024
-
-
-def rss_kb(pid: int) -> int:
-    """VmRSS of a process [kB] (/proc/<pid>/status)."""
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    raise AssertionError(f"no VmRSS for {pid}")
 
 
 @pytest.mark.timeout(1200)
@@ -50,7 +41,7 @@ def test_a_40000_tick_run_does_not_grow_any_process(router):
                 at = "25%" if k == total // 4 else "100%" if k == total else None
                 if at is not None:
                     for name, p in procs.items():
-                        samples[at][name] = rss_kb(p.pid)
+                        samples[at][name] = proc_status_kib(p.pid)
             elif line.startswith("SUMMARY "):
                 summary.append(json.loads(line[len("SUMMARY ") :]))
 

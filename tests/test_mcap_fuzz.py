@@ -328,7 +328,9 @@ def _same(rec, base) -> bool:
 def _peak_rss_kib() -> int:
     """This process's own peak RSS [KiB]: VmHWM, not ru_maxrss. Linux carries the parent's
     high-water mark across fork and exec into ru_maxrss, so a worker started by a large pytest
-    process would report the parent's peak (717 MB after a full run) as its own."""
+    process would report the parent's peak (717 MB after a full run) as its own. Its own
+    reader, not conftest.proc_status_kib: this worker runs as a plain script, without
+    conftest's imports (they would count in the peak)."""
     for line in Path("/proc/self/status").read_text().splitlines():
         if line.startswith("VmHWM:"):
             return int(line.split()[1])

@@ -292,7 +292,7 @@ class _Batch:
         plain = np.ones(self.B, dtype=bool)
         if staged:
             runs = np.concatenate([np.asarray(r) for r, _ in staged])
-            # (2 sub, R, N, 2): each group's stages repeated over its runs (no per-run copy)
+            # (2 sub, R, N, 2): each group's stages evaluated once, repeated over its runs
             ds = np.concatenate(
                 [np.broadcast_to(x[:, None], (2 * sub, len(r), N, 2)) for r, x in staged], axis=1
             ).reshape(2 * sub, len(runs) * N, 2)  # rows in `runs` order: RK4 is per row

@@ -85,11 +85,11 @@ def run_chunk(jobs: Sequence[Job], solver: str | None, record_dir: str | None) -
     ``record_dir`` each run's outputs are written to ``<record_dir>/<run id>.mcap``."""
     _worker_setup()
     run_batch = engine()
+    traces = record_dir is not None  # the network traces go to recordings; summaries skip them
     with _quiet():
         try:
-            # The network traces only go to recordings: a summary does not read them.
             results: list | None = run_batch(
-                [(j.scenario, j.rules) for j in jobs], solver, traces=record_dir is not None
+                [(j.scenario, j.rules) for j in jobs], solver, traces=traces
             )
         except Exception:  # one bad run must not cost the chunk: each on its own below
             results = None
@@ -99,7 +99,7 @@ def run_chunk(jobs: Sequence[Job], solver: str | None, record_dir: str | None) -
                 res = (
                     results[i]
                     if results is not None
-                    else run_batch([(job.scenario, job.rules)], solver)[0]
+                    else run_batch([(job.scenario, job.rules)], solver, traces=traces)[0]
                 )
                 summary = res.summary()
                 if record_dir is not None:
